@@ -1,0 +1,52 @@
+"""Task environments on MuJoCo MJX and their registry.
+
+>>> import envs
+>>> envs.names()
+['l_insertion']
+>>> env = envs.load("l_insertion", config_overrides={"action_space": "P-9"})
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+_REGISTRY: dict[str, tuple[Callable[..., Any], Callable[[], Any]]] = {}
+
+
+def register(name: str, make: Callable[..., Any], default_config: Callable[[], Any]) -> None:
+    """Register an env constructor ``make(config=None, config_overrides=None)``."""
+    if name in _REGISTRY:
+        raise ValueError(f"env {name!r} is already registered")
+    _REGISTRY[name] = (make, default_config)
+
+
+def names() -> list[str]:
+    """Names of the registered envs."""
+    return sorted(_REGISTRY)
+
+
+def _get(name: str):
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown env {name!r}; registered: {names()}") from None
+
+
+def default_config(name: str) -> Any:
+    """The default config of env ``name``."""
+    return _get(name)[1]()
+
+
+def load(name: str, config: Any = None, config_overrides: dict[str, Any] | None = None) -> Any:
+    """Build env ``name`` from ``config`` (default: its ``default_config()``) and overrides."""
+    make, _ = _get(name)
+    return make(config=config, config_overrides=config_overrides)
+
+
+def _register_builtin() -> None:
+    from envs import l_insertion
+
+    register("l_insertion", l_insertion.LInsertion, l_insertion.default_config)
+
+
+_register_builtin()

@@ -1,0 +1,15 @@
+"""The L-insertion task (paper Fig. 3): a UR3e inserts an L-shaped part into its fixture."""
+
+from envs.l_insertion.env import (
+    LInsertion,
+    LInsertionConfig,
+    LInsertionState,
+    Measurement,
+    apply_overrides,
+    default_config,
+    measure_state,
+    set_target,
+)
+
+__all__ = ["LInsertion", "LInsertionConfig", "LInsertionState", "Measurement", "apply_overrides",
+           "default_config", "measure_state", "set_target"]

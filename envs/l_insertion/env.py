@@ -1,0 +1,420 @@
+"""L insertion on MuJoCo MJX: a UR3e with a wrist F/T sensor inserts L into its fixture G.
+
+Rates are the real robot's: the policy acts at 20 Hz, the parallel position/force controller
+and the physics run at 500 Hz (``n_substeps = 25`` controller ticks per policy step, one 2 ms
+physics step per tick), the ticks inside ``lax.scan``.
+
+Observation (``observation_size = 18 + action_size``), all in the task frame:
+
+=========  ======================================  ===========================
+slice      quantity                                normalised by
+=========  ======================================  ===========================
+0:6        pose error p_e = p_l - p                ``reward.p_max``
+6:12       wrench f on the part (F/T sensor)       ``reward.f_max``
+12:18      part twist p_dot                        ``obs_vel_scale``
+18:        last action                             (already in [-1, 1])
+=========  ======================================  ===========================
+
+The tracking target ``p_l`` lives in the state (``state.pipeline_state.target``); it is the
+goal ``p_h = 0`` after reset and can be set with :func:`set_target` (the skill level's
+sub-goals). Reward is the paper's eq. (1) (:mod:`hybrid_assembly.reward`), its terms in
+``state.metrics``. An episode ends on success (seated within ``goal_tol_pos`` /
+``goal_tol_rot`` of ``p_h``), on excessive force (fail-safe, gamma = -50), on a non-finite
+state, or after ``episode_length`` steps.
+
+The class implements Brax's ``Env`` interface, so ``brax.envs.wrappers.training.wrap`` and
+Brax's trainers run on it unchanged. All per-env state (physics, controller, target, sensor
+zero and bias, noise key, step count) is in ``pipeline_state``, which Brax's
+``AutoResetWrapper`` swaps out as a whole.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs import base as brax_base
+from flax import struct
+from mujoco import mjx
+
+from envs.l_insertion import scene as scene_lib
+from hybrid_assembly import action_spaces, controller, failsafe, ik, reward, spatial, ur3e
+
+
+@dataclasses.dataclass(frozen=True)
+class LInsertionConfig:
+    """Everything that defines an L-insertion env."""
+
+    scene: scene_lib.SceneConfig = scene_lib.SceneConfig()
+    """Geometry, friction and solver settings of the cell."""
+    action_space: str = "P-14"
+    """Table I action space: P-9, P-14, P-19 or P-24."""
+    gains: action_spaces.GainRanges = action_spaces.GainRanges()
+    """Ranges that actions are mapped onto."""
+    controller: controller.ControllerConfig = controller.ControllerConfig()
+    """Parallel position/force controller settings."""
+    failsafe: failsafe.FailSafeConfig = failsafe.FailSafeConfig()
+    """Fail-safe thresholds."""
+    reward: reward.RewardConfig = reward.RewardConfig()
+    """Eq. (1) weights and scales."""
+    n_substeps: int = 25
+    """Controller ticks per policy step (500 Hz / 20 Hz)."""
+    episode_length: int = 500
+    """Policy steps before an episode is cut."""
+    start_pose: tuple[float, ...] = (-0.010, 0.0, 0.040, 0.0, 0.12, 0.0)
+    """Nominal start pose of the part frame in the task frame [m, rad]."""
+    start_range: tuple[float, ...] = (0.010, 0.0, 0.010, 0.0, float(np.deg2rad(6.0)), 0.0)
+    """Half-widths of the uniform start-pose distribution (paper: +-10 mm x, z, +-6 deg theta)."""
+    goal_tol_pos: float = 0.002
+    """Seated when the position error to p_h is below this [m] ..."""
+    goal_tol_rot: float = 0.05
+    """... and the rotation error below this [rad]."""
+    f_goal: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    """Reference wrench f_g (0 for L insertion)."""
+    ik_damping: float = 0.01
+    """Damping lambda of the DLS IK."""
+    ft_noise_std: tuple[float, float] = (1.0, 0.05)
+    """Per-reading Gaussian noise of the F/T sensor (force [N], torque [N m])."""
+    ft_bias_range: tuple[float, float] = (0.0, 0.0)
+    """Half-width of a uniform per-episode sensor offset after zeroing (force, torque)."""
+    obs_vel_scale: tuple[float, ...] = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
+    """Twist that maps to 1 in the observation [m/s, rad/s]."""
+
+    def __post_init__(self):
+        action_spaces.get_action_space(self.action_space)
+        if self.n_substeps < 1 or self.episode_length < 1:
+            raise ValueError("n_substeps and episode_length must be >= 1")
+        for f in ("start_pose", "start_range", "f_goal", "obs_vel_scale"):
+            if len(getattr(self, f)) != 6:
+                raise ValueError(f"{f} must have 6 entries (x, y, z, phi, theta, psi)")
+
+    @property
+    def control_dt(self) -> float:
+        return self.scene.timestep
+
+    @property
+    def policy_dt(self) -> float:
+        return self.scene.timestep * self.n_substeps
+
+
+def default_config() -> LInsertionConfig:
+    """The paper's L-insertion setting."""
+    return LInsertionConfig()
+
+
+def _field_paths(cfg, prefix=""):
+    out = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        out[prefix + f.name] = v
+        if dataclasses.is_dataclass(v):
+            out.update(_field_paths(v, prefix + f.name + "."))
+    return out
+
+
+def apply_overrides(cfg: LInsertionConfig, overrides: dict[str, Any] | None) -> LInsertionConfig:
+    """Return ``cfg`` with ``overrides`` applied.
+
+    Keys are field paths (``"scene.clearance"``, ``"action_space"``) or, where unambiguous, a
+    nested field's own name (``"clearance"``).
+    """
+    if not overrides:
+        return cfg
+    paths = _field_paths(cfg)
+    for key, value in overrides.items():
+        if key not in paths:
+            matches = [p for p in paths if p.split(".")[-1] == key]
+            if len(matches) != 1:
+                hint = f"; did you mean one of {matches}?" if matches else ""
+                raise ValueError(f"unknown config field {key!r}{hint} (valid: {sorted(paths)})")
+            key = matches[0]
+        parts = key.split(".")
+
+        def _set(obj, parts, value):
+            if len(parts) == 1:
+                old = getattr(obj, parts[0])
+                if isinstance(old, tuple) and not isinstance(value, tuple):
+                    value = tuple(value)
+                return dataclasses.replace(obj, **{parts[0]: value})
+            return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:], value)})
+
+        cfg = _set(cfg, parts, value)
+    return cfg
+
+
+@struct.dataclass
+class LInsertionState:
+    """Per-env state carried in ``brax.envs.base.State.pipeline_state``."""
+
+    data: mjx.Data
+    ctrl: controller.ControllerState
+    target: jnp.ndarray  # (6,) tracking target p_l, task frame
+    q_target: jnp.ndarray  # (6,) joint target last sent to the servos
+    ft_zero: jnp.ndarray  # (6,) raw sensor reading at reset (sensor frame), subtracted
+    ft_bias: jnp.ndarray  # (6,) offset added after zeroing (task frame)
+    rng: jnp.ndarray
+    step: jnp.ndarray  # int32 policy steps since reset
+    last_action: jnp.ndarray
+    stopped: jnp.ndarray  # bool: the force fail-safe stopped the arm
+
+
+@struct.dataclass
+class Measurement:
+    """What the controller sees in one tick (task frame)."""
+
+    p: jnp.ndarray
+    p_dot: jnp.ndarray
+    wrench: jnp.ndarray
+    jac: jnp.ndarray  # (6, 6) world-frame Jacobian of the part frame
+    pos: jnp.ndarray  # world position of the part frame
+    mat: jnp.ndarray  # world orientation of the part frame
+
+
+METRIC_KEYS = ("r_pose", "r_force", "r_gamma", "success", "force_violation", "ik_fail", "jvel_limited",
+               "peak_force", "pos_error", "rot_error", "nan")
+
+
+class LInsertion(brax_base.Env):
+    """UR3e L insertion on MJX with the parallel position/force controller (Brax ``Env``)."""
+
+    def __init__(self, config: LInsertionConfig | None = None, config_overrides: dict[str, Any] | None = None):
+        cfg = apply_overrides(config or default_config(), config_overrides)
+        self._config = cfg
+        self._space = action_spaces.get_action_space(cfg.action_space)
+        self._mj_model = scene_lib.build_model(cfg.scene)
+        self.sys = mjx.put_model(self._mj_model)
+        m = self._mj_model
+        self._part_site = m.site("part").id
+        self._flange_site = m.site("flange").id
+        self._fixture_body = m.body("fixture").id
+        self._force_adr = int(m.sensor_adr[m.sensor("ft_force").id])
+        self._torque_adr = int(m.sensor_adr[m.sensor("ft_torque").id])
+        self._joint_range = jnp.asarray(m.jnt_range)
+        self._q_seed = jnp.asarray(self._solve_ik_cpu(np.asarray(cfg.start_pose)))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def config(self) -> LInsertionConfig:
+        return self._config
+
+    @property
+    def mj_model(self) -> mujoco.MjModel:
+        return self._mj_model
+
+    @property
+    def action_space(self) -> action_spaces.ActionSpace:
+        return self._space
+
+    @property
+    def action_size(self) -> int:
+        return self._space.size
+
+    @property
+    def observation_size(self) -> int:
+        return int(jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs.shape[-1])
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    @property
+    def dt(self) -> float:
+        return self._config.policy_dt
+
+    # ------------------------------------------------------------------ helpers
+    def _solve_ik_cpu(self, p: np.ndarray, q0=ur3e.HOME_Q, iters: int = 200) -> np.ndarray:
+        """Joint vector that puts the part frame at task pose ``p`` (CPU MuJoCo, setup only)."""
+        m = self._mj_model
+        d = mujoco.MjData(m)
+        q = np.array(q0, float)
+        for _ in range(iters):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            pos_c, mat_c = self.task_to_world_np(d, p)
+            pos, mat = d.site_xpos[self._part_site], d.site_xmat[self._part_site].reshape(3, 3)
+            err = np.asarray(ik.pose_error_world(pos_c, mat_c, pos, mat))
+            if np.linalg.norm(err) < 1e-10:
+                break
+            jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+            mujoco.mj_jacSite(m, d, jp, jr, self._part_site)
+            jac = np.vstack([jp, jr])
+            q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-8 * np.eye(6), err)
+        return q
+
+    def task_to_world_np(self, d: mujoco.MjData, p) -> tuple[np.ndarray, np.ndarray]:
+        tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body].reshape(3, 3)
+        return tpos + tmat @ np.asarray(p[:3]), tmat @ np.asarray(spatial.euler_to_mat(jnp.asarray(p[3:])))
+
+    def measure(self, d: mjx.Data, ft_zero, ft_bias, noise) -> Measurement:
+        """Read pose, twist, Jacobian and wrench off the physics state (task frame).
+
+        The wrench is what the environment exerts on the part, about the part frame's origin:
+        the flange sensor reading, zeroed against ``ft_zero``, rotated into the task frame,
+        plus ``ft_bias`` and ``noise``.
+        """
+        tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
+        pos, mat = d.site_xpos[self._part_site], d.site_xmat[self._part_site]
+        p = jnp.concatenate([tmat.T @ (pos - tpos), spatial.mat_to_euler(tmat.T @ mat)])
+        jac = ik.hinge_jacobian(d.xanchor, d.xaxis, pos)
+        twist_w = jac @ d.qvel
+        p_dot = jnp.concatenate([tmat.T @ twist_w[:3], tmat.T @ twist_w[3:]])
+        raw = jnp.concatenate([d.sensordata[self._force_adr:self._force_adr + 3],
+                               d.sensordata[self._torque_adr:self._torque_adr + 3]]) - ft_zero
+        smat = d.site_xmat[self._flange_site]
+        # The sensor gives the force the wrist exerts on the tool; the environment's force on
+        # the part is its negative (tool quasi-static).
+        f_w = -(smat @ raw[:3])
+        tau_flange_w = -(smat @ raw[3:])
+        tau_w = tau_flange_w + jnp.cross(d.site_xpos[self._flange_site] - pos, f_w)
+        wrench = jnp.concatenate([tmat.T @ f_w, tmat.T @ tau_w]) + ft_bias + noise
+        return Measurement(p=p, p_dot=p_dot, wrench=wrench, jac=jac, pos=pos, mat=mat)
+
+    def _noise(self, key):
+        std = jnp.repeat(jnp.asarray(self._config.ft_noise_std), 3)
+        return std * jax.random.normal(key, (6,))
+
+    def _ik_reset(self, sys, d, p, iters: int = 12):
+        """Iterative DLS IK on MJX for the sampled start pose (runs at reset only)."""
+        def body(_, q):
+            dd = mjx.kinematics(sys, d.replace(qpos=q))
+            tpos, tmat = dd.xpos[self._fixture_body], dd.xmat[self._fixture_body]
+            pos_c = tpos + tmat @ p[:3]
+            mat_c = tmat @ spatial.euler_to_mat(p[3:])
+            pos, mat = dd.site_xpos[self._part_site], dd.site_xmat[self._part_site]
+            err = ik.pose_error_world(pos_c, mat_c, pos, mat)
+            jac = ik.hinge_jacobian(dd.xanchor, dd.xaxis, pos)
+            dq, _ = ik.dls_step(jac, err, 1e-4)
+            return q + dq
+
+        return jax.lax.fori_loop(0, iters, body, self._q_seed)
+
+    # ------------------------------------------------------------------ Env API
+    def reset(self, rng: jax.Array) -> brax_base.State:
+        cfg = self._config
+        sys = self.sys
+        rng, k_start, k_bias, k_noise = jax.random.split(rng, 4)
+        half = jnp.asarray(cfg.start_range)
+        p0 = jnp.asarray(cfg.start_pose) + jax.random.uniform(k_start, (6,), minval=-half, maxval=half)
+        d = mjx.make_data(sys)
+        q0 = self._ik_reset(sys, d, p0)
+        d = d.replace(qpos=q0, qvel=jnp.zeros_like(d.qvel), ctrl=q0)
+        d = mjx.forward(sys, d)
+        ft_zero = jnp.concatenate([d.sensordata[self._force_adr:self._force_adr + 3],
+                                   d.sensordata[self._torque_adr:self._torque_adr + 3]])
+        bias_half = jnp.repeat(jnp.asarray(cfg.ft_bias_range), 3)
+        ft_bias = jax.random.uniform(k_bias, (6,), minval=-bias_half, maxval=bias_half)
+        meas = self.measure(d, ft_zero, ft_bias, self._noise(k_noise))
+        ps = LInsertionState(
+            data=d,
+            ctrl=controller.init_state(meas.p),
+            target=jnp.zeros(6),
+            q_target=q0,
+            ft_zero=ft_zero,
+            ft_bias=ft_bias,
+            rng=rng,
+            step=jnp.zeros((), jnp.int32),
+            last_action=jnp.zeros(self.action_size),
+            stopped=jnp.zeros((), bool),
+        )
+        obs = self._obs(ps, meas)
+        metrics = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
+        return brax_base.State(pipeline_state=ps, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
+                               metrics=metrics, info={})
+
+    def _obs(self, ps: LInsertionState, meas: Measurement) -> jnp.ndarray:
+        cfg = self._config
+        p_e = spatial.pose_error(ps.target, meas.p)
+        obs = jnp.concatenate([
+            p_e / jnp.asarray(cfg.reward.p_max),
+            meas.wrench / jnp.asarray(cfg.reward.f_max),
+            meas.p_dot / jnp.asarray(cfg.obs_vel_scale),
+            ps.last_action,
+        ])
+        return jnp.nan_to_num(obs, nan=0.0, posinf=10.0, neginf=-10.0)
+
+    def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+        cfg = self._config
+        sys = self.sys
+        ps: LInsertionState = state.pipeline_state
+        action = jnp.clip(action, -1.0, 1.0)
+        gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
+        fs = cfg.failsafe
+        f_goal = jnp.asarray(cfg.f_goal)
+        speed = jnp.asarray(fs.speed_limit)
+        dt = cfg.control_dt
+        rng, k_ticks, k_obs = jax.random.split(ps.rng, 3)
+        keys = jax.random.split(k_ticks, cfg.n_substeps)
+
+        def tick(carry, key):
+            d, ctrl, q_t, stopped, n_ik, n_v, peak = carry
+            meas = self.measure(d, ps.ft_zero, ps.ft_bias, self._noise(key))
+            ctrl, _ = controller.control_step(cfg.controller, gains, ctrl, ps.target, meas.p, meas.p_dot,
+                                              meas.wrench, f_goal)
+            # Pose command (task frame) -> world -> one DLS step from the measured joints.
+            tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
+            pos_c = tpos + tmat @ ctrl.p_cmd[:3]
+            mat_c = tmat @ spatial.euler_to_mat(ctrl.p_cmd[3:])
+            err = ik.pose_error_world(pos_c, mat_c, meas.pos, meas.mat)
+            dq, residual = ik.dls_step(meas.jac, err, cfg.ik_damping)
+            q_new = d.qpos + dq
+            # Fail-safe 1: IK solution.
+            ik_ok = failsafe.check_ik(q_new, residual, self._joint_range, fs.ik_tol)
+            q_new = jnp.where(ik_ok, q_new, q_t)
+            # Fail-safe 2: joint velocity.
+            q_new, v_lim = failsafe.limit_joint_velocity(q_new, q_t, speed, dt)
+            # Fail-safe 3: contact force (reactive): stop where the arm is.
+            violated = failsafe.force_exceeded(meas.wrench, fs.force_limit, fs.torque_limit)
+            newly = violated & ~stopped
+            stopped = stopped | violated
+            q_hold = jnp.where(newly, d.qpos, q_t)
+            q_new = jnp.where(stopped, q_hold, q_new)
+            d = mjx.step(sys, d.replace(ctrl=q_new))
+            peak = jnp.maximum(peak, jnp.linalg.norm(meas.wrench[:3]))
+            return (d, ctrl, q_new, stopped, n_ik + (~ik_ok), n_v + v_lim, peak), None
+
+        init = (ps.data, ps.ctrl, ps.q_target, ps.stopped, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
+                jnp.zeros(()))
+        (d, ctrl, q_t, stopped, n_ik, n_v, peak), _ = jax.lax.scan(tick, init, keys)
+
+        ps = ps.replace(data=d, ctrl=ctrl, q_target=q_t, rng=rng, step=ps.step + 1, last_action=action,
+                        stopped=stopped)
+        meas = self.measure(d, ps.ft_zero, ps.ft_bias, self._noise(k_obs))
+        goal_err = spatial.pose_error(jnp.zeros(6), meas.p)
+        pos_err = jnp.linalg.norm(goal_err[:3])
+        rot_err = jnp.linalg.norm(goal_err[3:])
+        nan = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
+        force_violation = stopped & ~state.pipeline_state.stopped
+        success = (pos_err < cfg.goal_tol_pos) & (rot_err < cfg.goal_tol_rot) & ~stopped & ~nan
+        terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, meas.p), f_goal - meas.wrench,
+                                    success, force_violation)
+        done = success | stopped | nan | (ps.step >= cfg.episode_length)
+        r = jnp.where(nan, 0.0, terms["total"])
+        metrics = {
+            "r_pose": terms["r_pose"], "r_force": terms["r_force"], "r_gamma": terms["r_gamma"],
+            "success": success, "force_violation": force_violation, "ik_fail": n_ik, "jvel_limited": n_v,
+            "peak_force": peak, "pos_error": pos_err, "rot_error": rot_err, "nan": nan,
+        }
+        # Same dtypes (and no weak types) as reset's, so a jitted step never retraces.
+        metrics = {k: jnp.asarray(metrics[k], jnp.float32) for k in METRIC_KEYS}
+        obs = self._obs(ps, meas)
+        return state.replace(pipeline_state=ps, obs=obs, reward=jnp.asarray(r, jnp.float32),
+                             done=done.astype(jnp.float32), metrics=metrics)
+
+
+def set_target(state: brax_base.State, target: jax.Array) -> brax_base.State:
+    """Set the tracking target ``p_l`` (task frame) of one env's state, or a batch's."""
+    ps = state.pipeline_state
+    target = jnp.broadcast_to(jnp.asarray(target, ps.target.dtype), ps.target.shape)
+    return state.replace(pipeline_state=ps.replace(target=target))
+
+
+def measure_state(env: LInsertion, state: brax_base.State) -> Measurement:
+    """Noise-free measurement of one env's state (for logging and tools)."""
+    ps = state.pipeline_state
+    return env.measure(ps.data, ps.ft_zero, ps.ft_bias, jnp.zeros(6))
+
