@@ -8,6 +8,8 @@
 
 from __future__ import annotations
 
+import hybrid_assembly  # noqa: F401  (sets XLA flags before JAX starts)
+
 from typing import Any, Callable
 
 _REGISTRY: dict[str, tuple[Callable[..., Any], Callable[[], Any]]] = {}

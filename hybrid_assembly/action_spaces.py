@@ -65,7 +65,7 @@ class GainRanges:
 
     pose_scale: tuple[float, ...] = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1)
     """Twist added by ``a_p = +-1`` [m/s, rad/s]."""
-    pd_base: tuple[float, ...] = (40.0, 40.0, 40.0, 40.0, 40.0, 40.0)
+    pd_base: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 10.0, 10.0)
     """PD proportional gain K_p^p at action 0 [1/s]."""
     pd_range: float = 4.0
     """K_p^p spans pd_base / pd_range .. pd_base * pd_range."""

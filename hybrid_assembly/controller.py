@@ -10,7 +10,7 @@ Per 2 ms tick (paper Fig. 1; DESIGN.md section 5)::
     delta = S (u_pd + a_p) + (I - S) u_pi             twist (m/s, rad/s)
     p_c  += delta * dt                                pose command, integrated
 
-``p_c`` is kept within ``max_lead`` of the measured pose (anti-windup, so a blocked axis
+``delta`` is scaled down as a whole where an axis exceeds ``max_twist``; ``p_c`` is kept within ``max_lead`` of the measured pose (anti-windup, so a blocked axis
 cannot wind its command up without bound) and the integral is clipped to ``+-int_limit``.
 Angular components treat Euler-angle rates as angular velocity, which holds near the
 upright pose the L-insertion works in.
@@ -33,6 +33,8 @@ class ControllerConfig:
 
     dt: float = 0.002
     """Controller period [s] (500 Hz as on the UR3e)."""
+    max_twist: tuple[float, ...] = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
+    """Largest twist per axis [m/s, rad/s]; a larger delta is scaled down as a whole."""
     max_lead: tuple[float, ...] = (0.005, 0.005, 0.005, 0.05, 0.05, 0.05)
     """Largest allowed |p_c - p| per axis [m, rad]."""
     int_limit: tuple[float, ...] = (2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0)
@@ -85,6 +87,9 @@ def control_step(
     f_int = jnp.clip(state.f_int + f_e, -lim, lim)
     u_pi = gains.kp_force * f_e + gains.ki_force * f_int
     delta = gains.s * (u_pd + gains.a_p) + (1.0 - gains.s) * u_pi
+    # One scale for the whole twist keeps its direction (a straight target stays straight).
+    ratio = jnp.max(jnp.abs(delta) / jnp.asarray(cfg.max_twist))
+    delta = delta / jnp.maximum(ratio, 1.0)
     lead = jnp.asarray(cfg.max_lead)
     p_cmd = state.p_cmd + delta * cfg.dt
     p_cmd = p + jnp.clip(pose_error(p_cmd, p), -lead, lead)

@@ -69,9 +69,9 @@ class LInsertionConfig:
     """Nominal start pose of the part frame in the task frame [m, rad]."""
     start_range: tuple[float, ...] = (0.010, 0.0, 0.010, 0.0, float(np.deg2rad(6.0)), 0.0)
     """Half-widths of the uniform start-pose distribution (paper: +-10 mm x, z, +-6 deg theta)."""
-    goal_tol_pos: float = 0.002
+    goal_tol_pos: float = 0.001
     """Seated when the position error to p_h is below this [m] ..."""
-    goal_tol_rot: float = 0.05
+    goal_tol_rot: float = 0.02
     """... and the rotation error below this [rad]."""
     f_goal: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     """Reference wrench f_g (0 for L insertion)."""
@@ -188,7 +188,8 @@ class LInsertion(brax_base.Env):
         self._mj_model = scene_lib.build_model(cfg.scene)
         self.sys = mjx.put_model(self._mj_model)
         m = self._mj_model
-        self._part_site = m.site("part").id
+        self._part_site = m.site("part_nominal").id
+        self._true_part_site = m.site("part").id
         self._flange_site = m.site("flange").id
         self._fixture_body = m.body("fixture").id
         self._force_adr = int(m.sensor_adr[m.sensor("ft_force").id])
@@ -250,8 +251,17 @@ class LInsertion(brax_base.Env):
         tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body].reshape(3, 3)
         return tpos + tmat @ np.asarray(p[:3]), tmat @ np.asarray(spatial.euler_to_mat(jnp.asarray(p[3:])))
 
+    def true_pose(self, d: mjx.Data) -> jnp.ndarray:
+        """Pose of L itself in the task frame (differs from the measured one by the grasp error)."""
+        tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
+        pos, mat = d.site_xpos[self._true_part_site], d.site_xmat[self._true_part_site]
+        return jnp.concatenate([tmat.T @ (pos - tpos), spatial.mat_to_euler(tmat.T @ mat)])
+
     def measure(self, d: mjx.Data, ft_zero, ft_bias, noise) -> Measurement:
         """Read pose, twist, Jacobian and wrench off the physics state (task frame).
+
+        The pose is the robot's belief: forward kinematics of the nominal grasp (site
+        ``part_nominal``), as on the real robot.
 
         The wrench is what the environment exerts on the part, about the part frame's origin:
         the flange sensor reading, zeroed against ``ft_zero``, rotated into the task frame,
@@ -384,7 +394,7 @@ class LInsertion(brax_base.Env):
         ps = ps.replace(data=d, ctrl=ctrl, q_target=q_t, rng=rng, step=ps.step + 1, last_action=action,
                         stopped=stopped)
         meas = self.measure(d, ps.ft_zero, ps.ft_bias, self._noise(k_obs))
-        goal_err = spatial.pose_error(jnp.zeros(6), meas.p)
+        goal_err = spatial.pose_error(jnp.zeros(6), self.true_pose(d))
         pos_err = jnp.linalg.norm(goal_err[:3])
         rot_err = jnp.linalg.norm(goal_err[3:])
         nan = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))

@@ -1,0 +1,103 @@
+"""Domain randomisation of the L-insertion model, Brax ``randomization_fn`` style.
+
+``domain_randomize(sys, rng)`` takes the MJX model and a batch of keys (one per env) and
+returns ``(batched_sys, in_axes)`` for ``brax.envs.wrappers.training.wrap(...,
+randomization_fn=...)`` or ``DomainRandomizationVmapWrapper``:
+
+* clearance of the fit (fixture boxes moved and resized exactly as ``SceneConfig.clearance``
+  would build them: their corners are linear in the clearance),
+* friction of every part-fixture pair,
+* grasp: L's pose in the hand (position offset and a tilt about the part's y axis); the
+  robot keeps believing the nominal grasp, so this is an unobserved error.
+
+The F/T sensor's noise and offset are per-reading and per-episode quantities, not model
+fields: set ``ft_noise_std`` and ``ft_bias_range`` in the env config and every reset samples
+them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from envs.l_insertion import scene as scene_lib
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomizationConfig:
+    """Ranges of the randomised model fields (uniform)."""
+
+    clearance: tuple[float, float] = (0.0006, 0.001)
+    """Total clearance of the fit [m]."""
+    friction: tuple[float, float] = (0.2, 0.5)
+    """Sliding friction of the part-fixture pairs."""
+    grasp_pos: float = 0.0005
+    """Half-width of the grasp position offset per axis [m]."""
+    grasp_tilt: float = float(np.deg2rad(1.0))
+    """Half-width of the grasp tilt about the part's y axis [rad]."""
+
+
+def _quat_mul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return jnp.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _fixture_geometry(mj_model: mujoco.MjModel, scene_cfg: scene_lib.SceneConfig, clearance: float):
+    boxes = scene_lib.fixture_boxes(dataclasses.replace(scene_cfg, clearance=clearance))
+    ids = np.array([mj_model.geom(n).id for n in boxes])
+    pos = np.stack([(lo + hi) / 2 for lo, hi in boxes.values()])
+    size = np.stack([(hi - lo) / 2 for lo, hi in boxes.values()])
+    return ids, pos, size
+
+
+def make_randomization_fn(mj_model: mujoco.MjModel, scene_cfg: scene_lib.SceneConfig,
+                          cfg: RandomizationConfig = RandomizationConfig()):
+    """Build ``randomize(sys, rng) -> (sys_v, in_axes)`` for this model."""
+    lo_c, hi_c = cfg.clearance
+    if not 0 < lo_c <= hi_c:
+        raise ValueError(f"clearance range must satisfy 0 < lo <= hi, got {cfg.clearance}")
+    ids, pos0, size0 = _fixture_geometry(mj_model, scene_cfg, lo_c)
+    _, pos1, size1 = _fixture_geometry(mj_model, scene_cfg, lo_c + 1e-3)
+    dpos, dsize = (pos1 - pos0) / 1e-3, (size1 - size0) / 1e-3  # exact: corners are linear in c
+    part_body = mj_model.body("part").id
+
+    def randomize(sys, rng):
+        @jax.vmap
+        def one(key):
+            k_c, k_f, k_gp, k_gt = jax.random.split(key, 4)
+            c = jax.random.uniform(k_c, minval=lo_c, maxval=hi_c)
+            geom_pos = sys.geom_pos.at[ids].set(pos0 + (c - lo_c) * dpos)
+            geom_size = sys.geom_size.at[ids].set(size0 + (c - lo_c) * dsize)
+            mu = jax.random.uniform(k_f, minval=cfg.friction[0], maxval=cfg.friction[1])
+            pair_friction = sys.pair_friction.at[:, 0:2].set(mu)
+            off = jax.random.uniform(k_gp, (3,), minval=-cfg.grasp_pos, maxval=cfg.grasp_pos)
+            tilt = jax.random.uniform(k_gt, minval=-cfg.grasp_tilt, maxval=cfg.grasp_tilt)
+            body_pos = sys.body_pos.at[part_body].add(off)
+            # The part's y axis is the flange's x axis: tilt about it, in the part's own frame.
+            q_tilt = jnp.array([jnp.cos(tilt / 2), 0.0, jnp.sin(tilt / 2), 0.0])
+            body_quat = sys.body_quat.at[part_body].set(_quat_mul(sys.body_quat[part_body], q_tilt))
+            return geom_pos, geom_size, pair_friction, body_pos, body_quat, c, mu
+
+        geom_pos, geom_size, pair_friction, body_pos, body_quat, _, _ = one(rng)
+        fields = {"geom_pos": geom_pos, "geom_size": geom_size, "pair_friction": pair_friction,
+                  "body_pos": body_pos, "body_quat": body_quat}
+        in_axes = jax.tree.map(lambda _: None, sys)
+        in_axes = in_axes.tree_replace({k: 0 for k in fields})
+        sys_v = sys.tree_replace(fields)
+        return sys_v, in_axes
+
+    return randomize
+
+
+def domain_randomize(env, rng, cfg: RandomizationConfig = RandomizationConfig()):
+    """Randomise ``env.sys`` over a batch of keys ``rng`` (shape ``(n, 2)``)."""
+    return make_randomization_fn(env.mj_model, env.config.scene, cfg)(env.sys, rng)
+
+
+__all__ = ["RandomizationConfig", "make_randomization_fn", "domain_randomize"]

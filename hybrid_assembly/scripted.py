@@ -1,0 +1,155 @@
+"""Scripted insertions: a hand-designed x-z-theta path through the fixture, and a straight line.
+
+The path (task frame, metres and radians; see ``envs/l_insertion/scene.py`` for the geometry)
+keeps L tilted (foot tip down) while the foot goes through the mouth, slides it under the lip,
+clears the ridge with the leg and only then rotates upright and seats. A straight line from
+the same start to the goal runs the foot into the lip.
+
+Both are rolled out with the env's own controller and fixed gains, the whole episode one
+``lax.scan`` under ``jit``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs.l_insertion import env as env_lib
+from hybrid_assembly import action_spaces
+
+MM = 1e-3
+
+# (x, z, theta) waypoints after the start pose; y, phi, psi stay 0.
+INSERTION_WAYPOINTS = (
+    (-8.0 * MM, 12.0 * MM, 0.07),  # above the mouth, foot tip down
+    (-8.0 * MM, 2.55 * MM, 0.07),  # foot tip into the mouth
+    (-0.8 * MM, 2.0 * MM, 0.07),  # slide under the lip
+    (-0.2 * MM, 1.9 * MM, 0.065),  # leg past the ridge
+    (0.0, 0.3 * MM, 0.0),  # rotate upright
+    (0.0, 0.0, 0.0),  # seat
+)
+# Cartesian speed along each segment of the path [m/s] (angles count as 0.1 m per rad).
+SEGMENT_SPEEDS = (0.02, 0.01, 0.004, 0.003, 0.003, 0.003)
+
+
+def _pose(xzt) -> np.ndarray:
+    x, z, t = xzt
+    return np.array([x, 0.0, z, 0.0, t, 0.0])
+
+
+def waypoints(start_pose, kind: str = "insertion") -> np.ndarray:
+    """Waypoint poses (K, 6) from ``start_pose`` to the goal: ``insertion`` or ``straight``."""
+    start = np.asarray(start_pose, float)
+    if kind == "insertion":
+        return np.stack([start] + [_pose(w) for w in INSERTION_WAYPOINTS])
+    if kind == "straight":
+        return np.stack([start, np.zeros(6)])
+    raise ValueError(f"unknown path kind {kind!r}; choose 'insertion' or 'straight'")
+
+
+def time_parameterize(wps: np.ndarray, speeds, dt: float, dwell_steps: int = 30) -> np.ndarray:
+    """Targets (N, 6) one per policy step along the waypoints at the given segment speeds.
+
+    Each waypoint is held for ``dwell_steps`` steps so the controller settles before the next
+    segment: the PD's tracking lag then stays on the straight segments (every axis has the
+    same first-order response) instead of cutting the corners.
+    """
+    metric = np.array([1.0, 1.0, 1.0, 0.1, 0.1, 0.1])
+    out = [wps[0]]
+    for i in range(len(wps) - 1):
+        a, b = wps[i], wps[i + 1]
+        dist = np.linalg.norm((b - a) * metric)
+        v = speeds[min(i, len(speeds) - 1)]
+        n = max(1, int(np.ceil(dist / (v * dt))))
+        for k in range(1, n + 1):
+            out.append(a + (b - a) * k / n)
+        out.extend([b] * dwell_steps)
+    return np.stack(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class ScriptedResult:
+    """Per-step log of a scripted rollout (numpy arrays, leading axis = policy step)."""
+
+    time: np.ndarray
+    target: np.ndarray
+    pose: np.ndarray
+    pose_error: np.ndarray
+    wrench: np.ndarray
+    reward: np.ndarray
+    success: np.ndarray
+    force_violation: np.ndarray
+    peak_force: np.ndarray
+    done: np.ndarray
+
+    @property
+    def succeeded(self) -> bool:
+        return bool(self.success.any())
+
+    @property
+    def time_to_insert(self) -> float:
+        """Seconds to the first seated step (nan if never)."""
+        idx = np.flatnonzero(self.success > 0)
+        return float(self.time[idx[0]]) if idx.size else float("nan")
+
+    @property
+    def episode_end(self) -> int:
+        """Index of the step that ended the episode (or the last step)."""
+        idx = np.flatnonzero(self.done > 0)
+        return int(idx[0]) if idx.size else len(self.done) - 1
+
+
+def make_rollout(env: env_lib.LInsertion, action: jax.Array):
+    """A jitted ``rollout(state, targets) -> (final_state, log)`` that tracks ``targets``.
+
+    ``log`` holds per-step arrays: target, pose, wrench, reward, done and the env metrics.
+    Once an episode is done the state is frozen (no auto-reset), so the log shows where it
+    ended.
+    """
+
+    def step(state, target):
+        state = env_lib.set_target(state, target)
+        nxt = env.step(state, action)
+        frozen = state.done > 0
+        nxt = jax.tree.map(lambda a, b: jnp.where(frozen, a, b), state, nxt)
+        meas = env_lib.measure_state(env, nxt)
+        log = {"target": target, "pose": meas.p, "wrench": meas.wrench, "reward": nxt.reward, "done": nxt.done,
+               **nxt.metrics}
+        return nxt, log
+
+    return jax.jit(lambda state, targets: jax.lax.scan(step, state, targets))
+
+
+def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: float = 1.0,
+        pd: float = 1.0, pi: float = 0.0) -> ScriptedResult:
+    """Roll out a scripted path from the env's sampled start pose with fixed gains.
+
+    Args:
+      env: the L-insertion env.
+      rng: reset key (sets the start pose within ``start_range``).
+      kind: ``insertion`` (the path through the fixture) or ``straight`` (a line to the goal).
+      s: selection value on every axis (1: pure position control).
+      pd, pi: gain exponents in [-1, 1] (0: the base gains; pd = 1 is the stiffest PD).
+    """
+    state = jax.jit(env.reset)(rng)
+    p0 = np.asarray(env_lib.measure_state(env, state).p)
+    targets = time_parameterize(waypoints(p0, kind), SEGMENT_SPEEDS, env.dt)
+    action = action_spaces.nominal_action(env.action_space, s=s, pd=pd, pi=pi)
+    _, log = make_rollout(env, action)(state, jnp.asarray(targets, jnp.float32))
+    log = jax.tree.map(np.asarray, log)
+    n = len(targets)
+    return ScriptedResult(
+        time=np.arange(1, n + 1) * env.dt,
+        target=targets,
+        pose=log["pose"],
+        pose_error=log["target"] - log["pose"],
+        wrench=log["wrench"],
+        reward=log["reward"],
+        success=log["success"],
+        force_violation=log["force_violation"],
+        peak_force=log["peak_force"],
+        done=log["done"],
+    )
