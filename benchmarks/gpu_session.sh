@@ -17,15 +17,19 @@ import hybrid_assembly, jax, jax.numpy as jnp
 print("jax", jax.__version__, jax.devices()); print(float(jnp.ones(3).sum()))
 PY
 echo "HYBRID_ASSEMBLY_KEEP_XLA_FLAGS=${HYBRID_ASSEMBLY_KEEP_XLA_FLAGS:-0}"
+if [ -z "${SKIP_CHECKS:-}" ]; then
 echo "== correctness: scripted insertion and straight line on this device"
-timeout 300 python -m hybrid_assembly.cli env rollout --out "$OUT/rollout" --no-plot | tail -8
-timeout 200 python -m hybrid_assembly.cli env rollout --path straight --out "$OUT/rollout_straight" --no-plot | tail -8
+timeout 150 python -m hybrid_assembly.cli env rollout --out "$OUT/rollout" --no-plot | tail -8
+timeout 100 python -m hybrid_assembly.cli env rollout --path straight --out "$OUT/rollout_straight" --no-plot | tail -8
+fi
+if [ -z "${SKIP_MAIN:-}" ]; then
 echo "== benchmark: default solver settings"
-timeout 900 python -m hybrid_assembly.cli bench env --batch-sizes ${BATCHES:-256 1024 4096 16384} --steps ${STEPS:-20} \
+timeout ${BENCH_TIMEOUT:-330} python -m hybrid_assembly.cli bench env --batch-sizes ${BATCHES:-256 1024 4096 16384} --steps ${STEPS:-20} \
   --cpu-rollouts 512 --cpu-steps 500 --out "$OUT/results.jsonl" --tag "${TAG:-default}"
+fi
 for extra in ${SWEEP:-}; do
   echo "== sweep: $extra"
-  timeout 600 python -m hybrid_assembly.cli bench env --batch-sizes ${SWEEP_BATCHES:-4096 16384} --steps ${STEPS:-20} \
+  timeout 170 python -m hybrid_assembly.cli bench env --batch-sizes ${SWEEP_BATCHES:-4096 16384} --steps ${STEPS:-20} \
     --no-cpu-mujoco --no-physics --out "$OUT/results.jsonl" --tag "sweep" --set $extra
 done
 echo "== done"
