@@ -147,20 +147,14 @@ def contact_states(env, n: int) -> tuple[np.ndarray, np.ndarray]:
     p0 = np.asarray(envs.l_insertion.measure_state(res_env, state0).p)
     action = action_spaces.nominal_action(res_env.action_space, s=1.0, pd=1.0)
 
-    def step(s, target):
-        s = envs.l_insertion.set_target(s, target)
-        s = res_env.step(s, action)
-        d = s.pipeline_state.data
-        return s, (d.qpos, d.qvel, d.ctrl)
-
-    roll = jax.jit(lambda s, t: jax.lax.scan(step, s, t))
+    roll = scripted.make_rollout(res_env)
     picked = []
     for kind in ("straight", "insertion"):
         targets = scripted.time_parameterize(scripted.waypoints(p0, kind), scripted.SEGMENT_SPEEDS, res_env.dt)
         if kind == "insertion":
             targets = np.concatenate([targets, np.tile([[0, 0, -0.001, 0, 0, 0]], (40, 1))])
-        _, traj = roll(state0, jnp.asarray(targets, jnp.float32))
-        picked.append(tuple(map(np.asarray, traj)))
+        _, log = roll(state0, jnp.asarray(targets, jnp.float32), action)
+        picked.append((np.asarray(log["qpos"]), np.asarray(log["qvel"]), np.asarray(log["ctrl"])))
     d = mujoco.MjData(m)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     states, ctrls = [], []

@@ -102,25 +102,37 @@ class ScriptedResult:
         return int(idx[0]) if idx.size else len(self.done) - 1
 
 
-def make_rollout(env: env_lib.LInsertion, action: jax.Array):
-    """A jitted ``rollout(state, targets) -> (final_state, log)`` that tracks ``targets``.
+def make_rollout(env: env_lib.LInsertion):
+    """A jitted ``rollout(state, targets, action) -> (final_state, log)`` tracking ``targets``.
 
-    ``log`` holds per-step arrays: target, pose, wrench, reward, done and the env metrics.
-    Once an episode is done the state is frozen (no auto-reset), so the log shows where it
-    ended.
+    ``action`` is held for the whole rollout. ``log`` holds per-step arrays: target, pose,
+    wrench, reward, done and the env metrics. Once an episode is done the state is frozen (no
+    auto-reset), so the log shows where it ended. The jitted function is cached on the env,
+    so repeated rollouts of the same length compile once.
     """
+    cached = getattr(env, "_scripted_rollout", None)
+    if cached is not None:
+        return cached
 
-    def step(state, target):
+    def step(carry, target):
+        state, action = carry
         state = env_lib.set_target(state, target)
         nxt = env.step(state, action)
         frozen = state.done > 0
         nxt = jax.tree.map(lambda a, b: jnp.where(frozen, a, b), state, nxt)
         meas = env_lib.measure_state(env, nxt)
+        d = nxt.pipeline_state.data
         log = {"target": target, "pose": meas.p, "wrench": meas.wrench, "reward": nxt.reward, "done": nxt.done,
-               **nxt.metrics}
-        return nxt, log
+               "qpos": d.qpos, "qvel": d.qvel, "ctrl": d.ctrl, **nxt.metrics}
+        return (nxt, action), log
 
-    return jax.jit(lambda state, targets: jax.lax.scan(step, state, targets))
+    def rollout(state, targets, action):
+        (state, _), log = jax.lax.scan(step, (state, action), targets)
+        return state, log
+
+    fn = jax.jit(rollout)
+    env._scripted_rollout = fn
+    return fn
 
 
 def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: float = 1.0,
@@ -138,7 +150,7 @@ def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: flo
     p0 = np.asarray(env_lib.measure_state(env, state).p)
     targets = time_parameterize(waypoints(p0, kind), SEGMENT_SPEEDS, env.dt)
     action = action_spaces.nominal_action(env.action_space, s=s, pd=pd, pi=pi)
-    _, log = make_rollout(env, action)(state, jnp.asarray(targets, jnp.float32))
+    _, log = make_rollout(env)(state, jnp.asarray(targets, jnp.float32), action)
     log = jax.tree.map(np.asarray, log)
     n = len(targets)
     return ScriptedResult(
