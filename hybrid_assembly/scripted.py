@@ -165,3 +165,25 @@ def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: flo
         peak_force=log["peak_force"],
         done=log["done"],
     )
+
+
+def kinematic_min_distance(env: env_lib.LInsertion, wps: np.ndarray, samples_per_segment: int = 40) -> float:
+    """Smallest part-fixture signed distance [m] along a waypoint path placed by exact IK.
+
+    Geometry only (CPU MuJoCo, no dynamics): a negative value means the path goes through the
+    fixture, so no controller could follow it without contact.
+    """
+    import mujoco
+
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    q = env.solve_ik_cpu(wps[0])
+    worst = np.inf
+    for i in range(len(wps) - 1):
+        for s in np.linspace(0.0, 1.0, samples_per_segment):
+            q = env.solve_ik_cpu((1 - s) * wps[i] + s * wps[i + 1], q0=q, iters=50)
+            d.qpos[:] = q
+            mujoco.mj_forward(m, d)
+            for k in range(d.ncon):
+                worst = min(worst, d.contact[k].dist)
+    return float(worst) if np.isfinite(worst) else float("inf")

@@ -195,7 +195,7 @@ class LInsertion(brax_base.Env):
         self._force_adr = int(m.sensor_adr[m.sensor("ft_force").id])
         self._torque_adr = int(m.sensor_adr[m.sensor("ft_torque").id])
         self._joint_range = jnp.asarray(m.jnt_range)
-        self._q_seed = jnp.asarray(self._solve_ik_cpu(np.asarray(cfg.start_pose)))
+        self._q_seed = jnp.asarray(self.solve_ik_cpu(np.asarray(cfg.start_pose)))
 
     # ------------------------------------------------------------------ properties
     @property
@@ -227,7 +227,7 @@ class LInsertion(brax_base.Env):
         return self._config.policy_dt
 
     # ------------------------------------------------------------------ helpers
-    def _solve_ik_cpu(self, p: np.ndarray, q0=ur3e.HOME_Q, iters: int = 200) -> np.ndarray:
+    def solve_ik_cpu(self, p, q0=ur3e.HOME_Q, iters: int = 200) -> np.ndarray:
         """Joint vector that puts the part frame at task pose ``p`` (CPU MuJoCo, setup only)."""
         m = self._mj_model
         d = mujoco.MjData(m)

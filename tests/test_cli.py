@@ -1,0 +1,32 @@
+import subprocess
+import sys
+
+from hybrid_assembly import cli
+
+
+def test_env_info_prints_the_model(capsys):
+    assert cli.main(["env", "info"]) == 0
+    out = capsys.readouterr().out
+    assert "Contact pairs (9)" in out and "shoulder_pan" in out and "P-14: size 14" in out
+    assert "policy 20 Hz (25 ticks/step)" in out
+
+
+def test_bad_commands(capsys):
+    assert cli.main(["env", "fly"]) == 2
+    assert "unknown command" in capsys.readouterr().err
+    assert cli.main(["envs", "info"]) == 2
+    assert cli.main([]) == 0
+    assert cli.main(["env", "info", "--set", "scene.clearence=0.001"]) == 2
+    assert "unknown config field" in capsys.readouterr().err
+
+
+def test_rollout_writes_plot_and_csv(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "env", "rollout", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "success:          True" in out.stdout
+    assert "peak force:" in out.stdout
+    png = (tmp_path / "rollout.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    rows = (tmp_path / "rollout.csv").read_text().splitlines()
+    assert rows[0].startswith("time,target_x") and len(rows) > 100

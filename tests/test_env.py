@@ -1,0 +1,102 @@
+"""The env API: registry, config overrides, spaces, observation, reward terms, termination."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs.l_insertion import LInsertionConfig, measure_state, set_target
+from hybrid_assembly import action_spaces
+
+
+def test_registry():
+    assert "l_insertion" in envs.names()
+    assert isinstance(envs.default_config("l_insertion"), LInsertionConfig)
+    with pytest.raises(ValueError, match="registered"):
+        envs.load("peg_in_hole")
+
+
+def test_overrides_are_checked():
+    with pytest.raises(ValueError, match="unknown config field"):
+        envs.load("l_insertion", config_overrides={"clearence": 0.001})
+    with pytest.raises(ValueError, match="unknown action space"):
+        envs.load("l_insertion", config_overrides={"action_space": "P-10"})
+    e = envs.load("l_insertion", config_overrides={"scene.friction": 0.5, "episode_length": 100})
+    assert e.config.scene.friction == 0.5 and e.config.episode_length == 100
+
+
+@pytest.mark.parametrize("name,size", [("P-9", 9), ("P-14", 14), ("P-19", 19), ("P-24", 24)])
+def test_action_and_observation_sizes(name, size):
+    e = envs.load("l_insertion", config_overrides={"action_space": name})
+    assert e.action_size == size
+    assert e.observation_size == 18 + size
+
+
+def test_default_is_p14_and_rates(env):
+    assert env.action_size == 14
+    assert env.config.n_substeps == 25 and env.config.control_dt == 0.002
+    assert env.dt == pytest.approx(0.05)  # 20 Hz policy
+    assert env.mj_model.opt.timestep <= 0.002
+
+
+def test_reset_observation_and_target(env, jit_env):
+    reset, step = jit_env
+    s = reset(jax.random.PRNGKey(0))
+    meas = measure_state(env, s)
+    np.testing.assert_allclose(meas.p, env.config.start_pose, atol=2e-5)  # IK at reset hits the start
+    np.testing.assert_allclose(meas.wrench, 0.0, atol=1e-4)  # sensor zeroed at reset
+    # Observation block 0:6 is p_e / p_max with p_l = p_h = 0.
+    np.testing.assert_allclose(s.obs[:6], -meas.p / np.asarray(env.config.reward.p_max), atol=1e-3)
+    s2 = set_target(s, jnp.array([0.001, 0, 0.002, 0, 0, 0]))
+    np.testing.assert_allclose(s2.pipeline_state.target, [0.001, 0, 0.002, 0, 0, 0])
+
+
+def test_step_metrics_and_no_recompile(env, jit_env):
+    reset, step = jit_env
+    s = reset(jax.random.PRNGKey(0))
+    a = action_spaces.nominal_action(env.action_space, s=1.0)
+    s = step(s, a)
+    n = step._cache_size()
+    s = step(s, a)
+    s = step(s, a)
+    assert step._cache_size() == n  # a second step does not recompile
+    for k in ("r_pose", "r_force", "r_gamma", "success", "force_violation", "ik_fail", "jvel_limited", "peak_force"):
+        assert k in s.metrics
+    np.testing.assert_allclose(s.reward, s.metrics["r_pose"] + s.metrics["r_force"] + s.metrics["r_gamma"], rtol=1e-5)
+    assert np.isfinite(np.asarray(s.obs)).all() and s.obs.shape == (env.observation_size,)
+    assert int(s.pipeline_state.step) == 3
+
+
+def test_moves_towards_the_target(env, jit_env):
+    reset, step = jit_env
+    s = reset(jax.random.PRNGKey(0))
+    p0 = np.asarray(measure_state(env, s).p)
+    target = p0 + np.array([0.004, 0, -0.004, 0, 0, 0])
+    s = set_target(s, jnp.asarray(target, jnp.float32))
+    a = action_spaces.nominal_action(env.action_space, s=1.0, pd=1.0)
+    for _ in range(30):
+        s = step(s, a)
+    p = np.asarray(measure_state(env, s).p)
+    assert np.linalg.norm(p[:3] - target[:3]) < 0.0005
+    assert not bool(s.done)
+
+
+def test_nan_ends_the_episode(env, jit_env):
+    reset, step = jit_env
+    s = reset(jax.random.PRNGKey(0))
+    ps = s.pipeline_state
+    bad = s.replace(pipeline_state=ps.replace(data=ps.data.replace(qvel=ps.data.qvel.at[0].set(jnp.nan))))
+    out = step(bad, jnp.zeros(env.action_size))
+    assert float(out.done) == 1.0 and float(out.metrics["nan"]) == 1.0
+    assert np.isfinite(np.asarray(out.obs)).all() and np.isfinite(float(out.reward))
+
+
+def test_start_pose_distribution():
+    e = envs.load("l_insertion")
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    s = jax.jit(jax.vmap(e.reset))(keys)
+    p = np.asarray(jax.vmap(lambda st: measure_state(e, st).p)(s))
+    dev = np.abs(p - np.asarray(e.config.start_pose))
+    assert (dev[:, [0, 2]] <= 0.010 + 1e-4).all() and (dev[:, 4] <= np.deg2rad(6) + 1e-3).all()
+    assert dev[:, [0, 2, 4]].std(axis=0).min() > 0  # really random
