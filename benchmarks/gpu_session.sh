@@ -11,7 +11,8 @@ exec > >(tee -a "$LOG") 2>&1
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 echo "== host"; nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader; nproc
 echo "== install wheels"
-pip install --quiet --no-index --no-deps .whl/*.whl 2>&1 | grep -v -i "warning" | tail -3
+python -m pip install --no-index --no-deps .whl/*.whl 2>&1 | tail -4; echo "pip exit ${PIPESTATUS[0]}"
+python -c "import tyro, mujoco, mujoco.mjx, brax; print('imports ok', mujoco.__version__)" 2>&1 | grep -v -i warp
 python - <<'PY' || export HYBRID_ASSEMBLY_KEEP_XLA_FLAGS=1
 import hybrid_assembly, jax, jax.numpy as jnp
 print("jax", jax.__version__, jax.devices()); print(float(jnp.ones(3).sum()))
