@@ -4,8 +4,19 @@ A JAX reimplementation of Wang, Beltran-Hernandez, Wan and Harada, "Robotic Imit
 Human Assembly Skills Using Hybrid Trajectory and Force Learning" (ICRA 2021).
 """
 
+import contextlib as _contextlib
+import io as _io
+import sys as _sys
+
 from hybrid_assembly import _xla
 
 _xla.apply()
+
+# mujoco.mjx prints "Failed to import warp" on import where the optional Warp backend is
+# absent (it always is here: we use MJX's JAX implementation). Keep any other output.
+_buf = _io.StringIO()
+with _contextlib.redirect_stdout(_buf):
+    import mujoco.mjx  # noqa: E402,F401
+_sys.stdout.write("".join(line for line in _buf.getvalue().splitlines(True) if "warp" not in line.lower()))
 
 __version__ = "0.1.0"
