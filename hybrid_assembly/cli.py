@@ -145,7 +145,10 @@ def cmd_env_rollout(a: EnvRollout) -> int:
     print(f"time to insert:   {res.time_to_insert:.2f} s (simulated)" if res.succeeded else "time to insert:   -")
     print(f"episode ended at: step {end + 1} ({res.time[end]:.2f} s), "
           f"{'force limit hit' if res.force_violation.any() else 'no force violation'}")
-    print(f"peak force:       {res.peak_force[:end + 1].max():.2f} N")
+    contact_peak = np.linalg.norm(res.wrench[:end + 1, :3], axis=1).max()
+    noise = env.config.ft_noise_std[0]
+    print(f"peak force:       {contact_peak:.2f} N contact force; {res.peak_force[:end + 1].max():.2f} N as sensed"
+          f" (with {noise:g} N sensor noise), limit {env.config.failsafe.force_limit:g} N")
     print(f"final pose error: {pos_err:.2f} mm, theta {np.rad2deg(res.pose[end, 4]):.2f} deg")
     print(f"wall-clock:       {wall:.1f} s (compilation included)")
     a.out.mkdir(parents=True, exist_ok=True)

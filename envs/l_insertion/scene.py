@@ -85,6 +85,8 @@ class SceneConfig:
     """Line-search iterations."""
     cone: str = "pyramidal"
     """Friction cone."""
+    max_contact_points: int = -1
+    """MJX only: keep at most this many contacts (the deepest) per step; -1 keeps all 36."""
 
     def __post_init__(self):
         if not 0.0 < self.clearance <= 0.005:
@@ -154,6 +156,8 @@ def scene_xml(cfg: SceneConfig = SceneConfig()) -> str:
     fix.append("</body>")
     pairs = "\n".join(f'<pair geom1="{a}" geom2="{b}" condim="3" friction="{cfg.friction} {cfg.friction} 0.005 0.0001 0.0001"/>'
                       for a, b in CONTACT_PAIRS)
+    custom = (f'  <custom><numeric name="max_contact_points" data="{cfg.max_contact_points}"/></custom>\n'
+              if cfg.max_contact_points > 0 else "")
     return f"""<mujoco model="ur3e_l_insertion">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{cfg.timestep}" integrator="implicitfast" cone="{cfg.cone}" solver="{cfg.solver}"
@@ -175,7 +179,7 @@ def scene_xml(cfg: SceneConfig = SceneConfig()) -> str:
     {ur3e.arm_body_xml(chr(10).join(part))}
     {chr(10).join(fix)}
   </worldbody>
-  <contact>
+{custom}  <contact>
 {pairs}
   </contact>
   <actuator>
