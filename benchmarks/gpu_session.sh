@@ -26,11 +26,11 @@ fi
 if [ -z "${SKIP_MAIN:-}" ]; then
 echo "== benchmark: default solver settings"
 timeout ${BENCH_TIMEOUT:-330} python -m hybrid_assembly.cli bench env --batch-sizes ${BATCHES:-256 1024 4096 16384} --steps ${STEPS:-20} \
-  --cpu-rollouts 512 --cpu-steps 500 --out "$OUT/results.jsonl" --tag "${TAG:-default}"
+  --cpu-rollouts ${CPU_ROLLOUTS:-512} --cpu-steps 500 --out "$OUT/results.jsonl" --tag "${TAG:-default}"
 fi
 for extra in ${SWEEP:-}; do
   echo "== sweep: $extra"
-  timeout 170 python -m hybrid_assembly.cli bench env --batch-sizes ${SWEEP_BATCHES:-4096 16384} --steps ${STEPS:-20} \
+  timeout ${SWEEP_TIMEOUT:-170} python -m hybrid_assembly.cli bench env --batch-sizes ${SWEEP_BATCHES:-4096 16384} --steps ${STEPS:-20} \
     --no-cpu-mujoco --no-physics --out "$OUT/results.jsonl" --tag "sweep" --set $extra
 done
 echo "== done"

@@ -131,6 +131,9 @@ def time_physics(env, batch: int, ticks: int, repeats: int = 2) -> float:
     return batch * ticks / best
 
 
+CHECKS: dict[str, bool] = {}
+
+
 def contact_states(env, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Full physics states (n, nstate) and their controls, all with the part in contact.
 
@@ -155,6 +158,8 @@ def contact_states(env, n: int) -> tuple[np.ndarray, np.ndarray]:
             targets = np.concatenate([targets, np.tile([[0, 0, -0.001, 0, 0, 0]], (40, 1))])
         _, log = roll(state0, jnp.asarray(targets, jnp.float32), action)
         picked.append((np.asarray(log["qpos"]), np.asarray(log["qvel"]), np.asarray(log["ctrl"])))
+        # The same rollouts double as a correctness check on the benchmarked device.
+        CHECKS[f"scripted_{kind}_seated"] = bool(np.asarray(log["success"]).any())
     d = mujoco.MjData(m)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     states, ctrls = [], []
@@ -233,7 +238,8 @@ def run_env_benchmark(batch_sizes, steps: int, out: pathlib.Path | None, cpu_muj
         tps, ncon = time_cpu_mujoco(env, cpu_rollouts, cpu_steps)
         rows.append({"benchmark": "cpu_mujoco", "batch": cpu_rollouts, "value": tps, "unit": "ticks/s",
                      "policy_steps_per_s_equiv": tps / env.config.n_substeps, "threads": os.cpu_count(),
-                     "nstep": cpu_steps, "mean_contacts": ncon, **cfg_info, **info})
+                     "nstep": cpu_steps, "mean_contacts": ncon, "checks": dict(CHECKS), **cfg_info, **info})
+        log(f"  checks on this device: {CHECKS} (expected: insertion seated, straight line not)")
         log(f"  cpu_mujoco ({os.cpu_count()} threads, {cpu_rollouts} rollouts x {cpu_steps} steps, "
             f"{ncon:.1f} contacts): {tps:,.0f} ticks/s = {tps / env.config.n_substeps:,.0f} policy-step equivalents/s")
     if out is not None:

@@ -1,0 +1,119 @@
+"""Hierarchical execution: the skill level sets targets, the env's controller tracks them.
+
+Per policy step (20 Hz), for a batch of envs in lockstep (``vmap``):
+
+* HGCIL: every ``n`` steps (default 50, 10 % of an episode) ``p_l = pi_s(p, p_h)``, held for
+  the phase (paper Fig. 2);
+* GCBC-relabeling and BC: the policy's next pose becomes the target every step;
+* the controller tracks the target with fixed nominal gains (no RL yet).
+
+A trial is scored with the paper's ``C = 1 - 20 e_pos - 3 e_rot`` (final position error in
+metres and rotation error in radians to ``p_h``) and ends when ``C > 0.9`` or after
+``max_steps`` steps (Sec. V-C). The state is frozen once a trial ends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs.l_insertion import env as env_lib
+from hybrid_assembly import action_spaces, skill
+
+
+def score(p: jnp.ndarray, p_h: jnp.ndarray, lam_pos: float = 20.0, lam_rot: float = 3.0) -> jnp.ndarray:
+    """Trajectory score ``C = 1 - lam_pos e_pos - lam_rot e_rot``."""
+    e = p - p_h
+    ang = jnp.arctan2(jnp.sin(e[..., 3:]), jnp.cos(e[..., 3:]))
+    return 1.0 - lam_pos * jnp.linalg.norm(e[..., :3], axis=-1) - lam_rot * jnp.linalg.norm(ang, axis=-1)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExecConfig:
+    """How the skill level drives the env."""
+
+    max_steps: int = 500
+    """Policy steps per trial."""
+    subgoal_every: int = 50
+    """n: steps between HGCIL sub-goals."""
+    score_threshold: float = 0.9
+    """A trial ends once C exceeds this."""
+    s: float = 1.0
+    """Selection value of the nominal controller (1: position control)."""
+    pd: float = 1.0
+    """PD gain exponent of the nominal controller."""
+
+
+def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
+    """Jitted ``rollout(policy, keys, p_h) -> log`` for a batch of trials (one key each).
+
+    ``log`` has per-step arrays ``[B, max_steps, ...]``: ``pose`` (true pose of L), ``target``,
+    ``score``, ``done``, ``success`` and ``force_violation``.
+    """
+    action = action_spaces.nominal_action(env.action_space, s=cfg.s, pd=cfg.pd)
+
+    def one(policy: skill.SkillPolicy, key, p_h):
+        state = env.reset(key)
+        p0 = env_lib.measure_state(env, state).p
+        method = policy.config.method
+
+        def step(carry, i):
+            state, target, ended = carry
+            p = env_lib.measure_state(env, state).p
+            new = policy(p, p_h)
+            if method == "hgcil":
+                target = jnp.where(i % cfg.subgoal_every == 0, new, target)
+            else:
+                target = new
+            nxt = env.step(env_lib.set_target(state, target), action)
+            p_true = env.true_pose(nxt.pipeline_state.data)
+            c = score(p_true, p_h)
+            frozen = ended
+            nxt = jax.tree.map(lambda a, b: jnp.where(frozen, a, b), state, nxt)
+            p_true = env.true_pose(nxt.pipeline_state.data)
+            c = jnp.where(frozen, score(p_true, p_h), c)
+            ended = ended | (c > cfg.score_threshold) | (nxt.done > 0)
+            log = {"pose": p_true, "target": target, "score": c, "done": ended,
+                   "success": nxt.metrics["success"], "force_violation": nxt.metrics["force_violation"]}
+            return (nxt, target, ended), log
+
+        init = (state, p0, jnp.zeros((), bool))
+        _, log = jax.lax.scan(step, init, jnp.arange(cfg.max_steps))
+        log["start"] = p0
+        return log
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0, None)))
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialStats:
+    """Per-trial results (numpy, leading axis = trial)."""
+
+    final_score: np.ndarray
+    reached: np.ndarray  # C > threshold at some step
+    steps: np.ndarray  # steps until the trial ended
+    path_length: np.ndarray  # metres travelled by L's origin
+    deviation: np.ndarray  # mean distance of the path to the nearest demo sample [m]
+    poses: np.ndarray  # [B, T, 6]
+    starts: np.ndarray  # [B, 6]
+
+
+def trial_stats(log: dict, demo_poses: list[np.ndarray], threshold: float = 0.9) -> TrialStats:
+    """Summarise a batch of trials against the demonstrations (positions x, y, z)."""
+    log = jax.tree.map(np.asarray, log)
+    poses, scores, done = log["pose"], log["score"], log["done"]
+    n, t = scores.shape
+    end = np.where(done.any(1), done.argmax(1), t - 1)
+    final = scores[np.arange(n), end]
+    demo_pts = np.concatenate([d[:, :3] for d in demo_poses])
+    path_len, dev = np.zeros(n), np.zeros(n)
+    for b in range(n):
+        path = np.concatenate([log["start"][b][None, :3], poses[b, : end[b] + 1, :3]])
+        path_len[b] = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+        d = np.linalg.norm(path[:, None, :] - demo_pts[None, :, :], axis=-1).min(1)
+        dev[b] = d.mean()
+    return TrialStats(final_score=final, reached=(scores > threshold).any(1), steps=end + 1, path_length=path_len,
+                      deviation=dev, poses=poses, starts=log["start"])

@@ -1,0 +1,246 @@
+"""Skill policies: HGCIL and its baselines GCBC-relabeling and BC (paper Sec. IV-A).
+
+One network and one training loop for three methods, differing only in the dataset
+(:mod:`hybrid_assembly.relabel`):
+
+=========  ======================  ==================  ==================================
+method     input                   target              data
+=========  ======================  ==================  ==================================
+hgcil      (p, p_h)                sub-goal p_l        Algorithm 1 triplets (W_s, W_m)
+gcbc       (p, p_goal)             next pose p^{t+1}   flat relabeling, window W_s
+bc         p                       next pose p^{t+1}   (p^t, p^{t+1}) pairs
+=========  ======================  ==================  ==================================
+
+Network (paper): 3 hidden layers of 256, ReLU, dropout 0.1, input normalisation with the
+training set's statistics, unnormalised regression output (the target pose directly); Adam
+with batch 256 and a learning rate decaying from 1e-3. Demonstrations are resampled to the
+policy rate (20 Hz) first, so "next pose" is 50 ms ahead and the windows are in policy steps.
+
+Training is one jitted ``lax.scan`` per evaluation chunk; the validation loss on the
+held-out demonstrations picks the best parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import time
+from typing import Callable, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import serialization, struct
+
+from hybrid_assembly import demos_io, relabel
+
+METHODS = ("hgcil", "gcbc", "bc")
+
+
+@dataclasses.dataclass(frozen=True)
+class SkillConfig:
+    """Skill-policy network and training settings."""
+
+    method: str = "hgcil"
+    """hgcil, gcbc or bc."""
+    hidden: tuple[int, ...] = (256, 256, 256)
+    """Hidden layer widths."""
+    dropout: float = 0.1
+    """Dropout rate after each hidden layer (training only)."""
+    batch_size: int = 256
+    """Samples per gradient step."""
+    learning_rate: float = 1e-3
+    """Initial Adam learning rate."""
+    final_learning_rate: float = 1e-5
+    """Learning rate at the last step (exponential decay)."""
+    steps: int = 20_000
+    """Gradient steps."""
+    eval_every: int = 1_000
+    """Steps between validation evaluations (one jitted scan each)."""
+    ws_frac: float = 0.85
+    """W_s as a fraction of each trajectory's length."""
+    wm_frac: float = 0.30
+    """W_m as a fraction of each trajectory's length."""
+    policy_dt: float = 0.05
+    """Demonstrations are resampled to this step [s] (the 20 Hz policy rate)."""
+    subgoal_every: int = 50
+    """n: policy steps between sub-goals at execution (HGCIL)."""
+    val_samples: int = 8192
+    """Fixed validation samples drawn from the held-out demonstrations."""
+    seed: int = 0
+    """Initialisation, dropout and sampling seed."""
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.steps < 1 or self.eval_every < 1 or self.batch_size < 1:
+            raise ValueError("steps, eval_every and batch_size must be >= 1")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+
+    @property
+    def input_size(self) -> int:
+        return 6 if self.method == "bc" else 12
+
+
+class SkillMLP(nn.Module):
+    """Normalised input -> hidden ReLU layers with dropout -> 6-D pose."""
+
+    hidden: Sequence[int]
+    dropout: float
+
+    @nn.compact
+    def __call__(self, x, *, train: bool = False):
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+            x = nn.Dropout(self.dropout, deterministic=not train)(x)
+        return nn.Dense(6)(x)
+
+
+@struct.dataclass
+class Normalizer:
+    """Input statistics of the training set."""
+
+    mean: jnp.ndarray
+    std: jnp.ndarray
+
+    def __call__(self, x):
+        return (x - self.mean) / self.std
+
+
+@struct.dataclass
+class SkillPolicy:
+    """Everything needed to run a trained skill policy."""
+
+    params: dict
+    norm: Normalizer
+    config: SkillConfig = struct.field(pytree_node=False)
+
+    def apply(self, x: jnp.ndarray) -> jnp.ndarray:
+        """Raw network output for inputs ``x`` ([..., input_size])."""
+        net = SkillMLP(self.config.hidden, self.config.dropout)
+        return net.apply({"params": self.params}, self.norm(x))
+
+    def __call__(self, p: jnp.ndarray, p_h: jnp.ndarray) -> jnp.ndarray:
+        """Target pose for current pose ``p`` and goal ``p_h`` (sub-goal or next pose)."""
+        x = p if self.config.method == "bc" else jnp.concatenate([p, p_h], axis=-1)
+        return self.apply(x)
+
+
+@struct.dataclass
+class TrainState:
+    params: dict
+    opt_state: optax.OptState
+    key: jnp.ndarray
+    step: jnp.ndarray
+
+
+def prepare(demos: Sequence[demos_io.Demo], dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Resample demos to ``dt`` and pad them into ``(poses [N, T_max+1, 6], lengths [N])``."""
+    if not demos:
+        raise ValueError("no demonstrations given")
+    return relabel.pad_trajectories([demos_io.resample(d, dt).pose for d in demos])
+
+
+def split_demos(demos: Sequence[demos_io.Demo]) -> tuple[list, list]:
+    """Train and validation demos by their ``split`` metadata (all train if none is marked)."""
+    val = [d for d in demos if d.meta.get("split") == "validation"]
+    train = [d for d in demos if d.meta.get("split") != "validation"]
+    return train, val
+
+
+def train(cfg: SkillConfig, train_demos, val_demos, log: Callable[[str], None] = print) -> tuple[SkillPolicy, dict]:
+    """Train a skill policy; returns the best (lowest validation loss) policy and the history."""
+    poses, lengths = prepare(train_demos, cfg.policy_dt)
+    sample = relabel.make_method_sampler(cfg.method, lengths, cfg.ws_frac, cfg.wm_frac)
+    poses = jnp.asarray(poses)
+    key = jax.random.PRNGKey(cfg.seed)
+    k_norm, k_val, k_init, k_train = jax.random.split(key, 4)
+    x_big, _ = sample(k_norm, poses, 65536)
+    norm = Normalizer(mean=jnp.mean(x_big, 0), std=jnp.std(x_big, 0) + 1e-6)
+    if val_demos:
+        vposes, vlengths = prepare(val_demos, cfg.policy_dt)
+        vx, vy = relabel.make_method_sampler(cfg.method, vlengths, cfg.ws_frac, cfg.wm_frac)(
+            k_val, jnp.asarray(vposes), cfg.val_samples)
+    else:
+        vx, vy = sample(k_val, poses, cfg.val_samples)
+        log("  no validation demos: validating on held-out samples of the training demos")
+    net = SkillMLP(cfg.hidden, cfg.dropout)
+    params = net.init(k_init, jnp.zeros((1, cfg.input_size)))["params"]
+    schedule = optax.exponential_decay(cfg.learning_rate, transition_steps=cfg.steps,
+                                       decay_rate=cfg.final_learning_rate / cfg.learning_rate)
+    tx = optax.adam(schedule)
+    state = TrainState(params=params, opt_state=tx.init(params), key=k_train, step=jnp.zeros((), jnp.int32))
+
+    def loss_fn(params, x, y, dkey, train_mode):
+        pred = net.apply({"params": params}, norm(x), train=train_mode, rngs={"dropout": dkey})
+        return jnp.mean(jnp.sum((pred - y) ** 2, axis=-1))
+
+    def sgd_step(state: TrainState, _):
+        key, ks, kd = jax.random.split(state.key, 3)
+        x, y = sample(ks, poses, cfg.batch_size)
+        loss, grads = jax.value_and_grad(loss_fn)(state.params, x, y, kd, True)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        return TrainState(params=params, opt_state=opt_state, key=key, step=state.step + 1), loss
+
+    @jax.jit
+    def chunk(state):
+        state, losses = jax.lax.scan(sgd_step, state, None, length=cfg.eval_every)
+        val = loss_fn(state.params, vx, vy, jax.random.PRNGKey(0), False)
+        return state, losses.mean(), val
+
+    history = {"step": [], "train_loss": [], "val_loss": [], "wall_s": []}
+    best_val, best_params = np.inf, state.params
+    t0 = time.perf_counter()
+    n_chunks = -(-cfg.steps // cfg.eval_every)
+    for c in range(n_chunks):
+        state, tl, vl = chunk(state)
+        tl, vl = float(tl), float(vl)
+        step = (c + 1) * cfg.eval_every
+        history["step"].append(step); history["train_loss"].append(tl); history["val_loss"].append(vl)
+        history["wall_s"].append(time.perf_counter() - t0)
+        mark = ""
+        if vl < best_val:
+            best_val, best_params, mark = vl, state.params, " *"
+        log(f"  [{cfg.method}] step {step:>7}/{n_chunks * cfg.eval_every}  train {tl:.3e}  val {vl:.3e}  "
+            f"({history['wall_s'][-1]:.0f} s){mark}")
+    history["best_val_loss"] = best_val
+    history["dataset_size"] = relabel.method_dataset_size(cfg.method, lengths, cfg.ws_frac)
+    return SkillPolicy(params=best_params, norm=norm, config=cfg), history
+
+
+def save(policy: SkillPolicy, out: pathlib.Path, history: dict | None = None) -> pathlib.Path:
+    """Write ``skill.msgpack`` (params + normaliser) and ``config.json`` to ``out``."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    blob = serialization.to_bytes({"params": policy.params, "mean": policy.norm.mean, "std": policy.norm.std})
+    (out / "skill.msgpack").write_bytes(blob)
+    meta = {"format": "hybrid-assembly-skill", "version": 1, "config": dataclasses.asdict(policy.config)}
+    if history is not None:
+        meta["history"] = history
+    (out / "config.json").write_text(json.dumps(meta, indent=1))
+    return out
+
+
+def load(path: pathlib.Path) -> SkillPolicy:
+    """Load a policy written by :func:`save` (a folder with skill.msgpack and config.json)."""
+    path = pathlib.Path(path)
+    cfg_file, blob_file = path / "config.json", path / "skill.msgpack"
+    for f in (cfg_file, blob_file):
+        if not f.exists():
+            raise FileNotFoundError(f"{f} not found: is {path} a skill policy folder (hybrid-assembly skill train)?")
+    meta = json.loads(cfg_file.read_text())
+    if meta.get("format") != "hybrid-assembly-skill":
+        raise ValueError(f"{cfg_file} is not a hybrid-assembly skill policy")
+    c = meta["config"]
+    c["hidden"] = tuple(c["hidden"])
+    cfg = SkillConfig(**c)
+    net = SkillMLP(cfg.hidden, cfg.dropout)
+    template = {"params": net.init(jax.random.PRNGKey(0), jnp.zeros((1, cfg.input_size)))["params"],
+                "mean": jnp.zeros(cfg.input_size), "std": jnp.ones(cfg.input_size)}
+    state = serialization.from_bytes(template, blob_file.read_bytes())
+    return SkillPolicy(params=state["params"], norm=Normalizer(state["mean"], state["std"]), config=cfg)
