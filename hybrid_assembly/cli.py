@@ -5,6 +5,12 @@ Commands (``hybrid-assembly GROUP COMMAND --help`` for the flags of each)::
     hybrid-assembly env info       model summary: joints, geoms, contact pairs, clearance, rates, spaces
     hybrid-assembly env rollout    scripted insertion rollout: success, time, peak force, plot + CSV
     hybrid-assembly bench env      steps/sec of the MJX env against batch size, and CPU MuJoCo
+    hybrid-assembly demos generate human-like demonstrations executed in MJX -> NPZ/CSV
+    hybrid-assembly demos validate check demonstration files (names file, row and problem)
+    hybrid-assembly demos plot     x, z, theta of a demonstration set against time (Fig. 6b style)
+    hybrid-assembly skill train    train a skill policy (hgcil, gcbc or bc) on demonstrations
+    hybrid-assembly skill eval     run a skill policy hierarchically from the paper's start poses
+    hybrid-assembly experiment result3   the paper's Result 3: HGCIL vs GCBC vs BC, tables and figures
 """
 
 from __future__ import annotations
@@ -171,15 +177,196 @@ def cmd_bench_env(a: BenchEnv) -> int:
     return 0
 
 
+from hybrid_assembly.paths import ASSETS_DIR  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class DemosGenerate:
+    """Generate human-like L-insertion demonstrations, executed physically in MJX."""
+
+    seed: int = 0
+    """Seed (the same seed gives the same demonstrations)."""
+    out: pathlib.Path = pathlib.Path("runs/demos")
+    """Output folder."""
+    n: int = 10
+    """Number of demonstrations."""
+    n_validation: int = 2
+    """How many of them (the last ones) form the validation split."""
+    source: Literal["bilateral", "ar_marker"] = "bilateral"
+    """bilateral: poses every 4 ms; ar_marker: every 10 ms with marker noise."""
+    format: Literal["npz", "csv"] = "npz"
+    """File format (both documented in hybrid_assembly/demos_io.py)."""
+    plot: bool = True
+    """Also write demos.png (x, z, theta against time)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DemosValidate:
+    """Check demonstration files; exits non-zero naming the file, row and problem."""
+
+    paths: tuple[str, ...] = (str(ASSETS_DIR / "demos"),)
+    """Files or folders to check."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DemosPlot:
+    """Plot x, z and theta against time for a set of demonstrations."""
+
+    path: pathlib.Path = ASSETS_DIR / "demos"
+    """Folder (or file) of demonstrations."""
+    out: pathlib.Path = pathlib.Path("runs/demos.png")
+    """PNG to write."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SkillTrain:
+    """Train a skill policy (HGCIL, GCBC-relabeling or BC) on demonstrations."""
+
+    method: Literal["hgcil", "gcbc", "bc"] = "hgcil"
+    """hgcil: (p, p_h) -> sub-goal; gcbc: (p, goal) -> next pose; bc: p -> next pose."""
+    demos: pathlib.Path = ASSETS_DIR / "demos"
+    """Folder of demonstrations; 'split: validation' files are held out."""
+    steps: int = 10_000
+    """Gradient steps (batch 256)."""
+    out: pathlib.Path | None = None
+    """Output folder (default runs/skill/METHOD)."""
+    seed: int = 0
+    """Seed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SkillEval:
+    """Run a trained skill policy hierarchically from the paper's start-pose distribution."""
+
+    policy: pathlib.Path = pathlib.Path("runs/skill/hgcil")
+    """Folder written by 'skill train'."""
+    demos: pathlib.Path = ASSETS_DIR / "demos"
+    """Demonstrations: the trials start around the first training demo's start."""
+    trials: int = 20
+    """Trials (start poses +-10 mm x, z, +-6 deg theta)."""
+    collisions: bool = False
+    """Part-fixture contacts (the paper's score test runs without)."""
+    seed: int = 0
+    """Seed of the start poses."""
+    out: pathlib.Path | None = None
+    """Where to write eval.csv and eval.png (default: the policy folder)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentResult3:
+    """The paper's Result 3: HGCIL vs GCBC-relabeling vs BC, collisions off and on."""
+
+    out: pathlib.Path = pathlib.Path("runs/result3")
+    """Output folder for the tables and figures."""
+    trials: int = 20
+    """Trials per group."""
+    skill_steps: int = 10_000
+    """Gradient steps per skill policy."""
+    skill_dir: pathlib.Path | None = None
+    """Folder with trained policies in hgcil/, gcbc/, bc/ (skips training)."""
+    demos: pathlib.Path = ASSETS_DIR / "demos"
+    """Folder of demonstrations."""
+    seed: int = 0
+    """Seed."""
+
+
+def cmd_demos_generate(a: DemosGenerate) -> int:
+    from hybrid_assembly import demos, demos_io
+
+    if a.n < 1 or not 0 <= a.n_validation < a.n:
+        raise SystemExit("error: need n >= 1 and 0 <= n-validation < n")
+    cfg = demos.DemoGenConfig(n_demos=a.n, n_validation=a.n_validation, source=a.source)
+    print(f"generating {a.n} {a.source} demonstrations (seed {a.seed}) ...", flush=True)
+    ds = demos.generate(a.seed, cfg)
+    paths = demos.save(ds, a.out, a.format)
+    print(f"wrote {len(paths)} files to {a.out}")
+    if a.plot:
+        demos_io.plot_demos(ds, a.out / "demos.png", f"{a.n} generated demonstrations (seed {a.seed})")
+        print(f"wrote {a.out / 'demos.png'}")
+    return 0
+
+
+def cmd_demos_validate(a: DemosValidate) -> int:
+    from hybrid_assembly import demos_io
+
+    return demos_io.validate_main(list(a.paths))
+
+
+def cmd_demos_plot(a: DemosPlot) -> int:
+    from hybrid_assembly import demos_io
+
+    ds = demos_io.load_dir(a.path) if a.path.is_dir() else [demos_io.load(a.path)]
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    demos_io.plot_demos(ds, a.out, f"{len(ds)} demonstrations from {a.path}")
+    print(f"wrote {a.out}")
+    return 0
+
+
+def cmd_skill_train(a: SkillTrain) -> int:
+    from hybrid_assembly import demos_io, skill
+
+    ds = demos_io.load_dir(a.demos)
+    train, val = skill.split_demos(ds)
+    cfg = skill.SkillConfig(method=a.method, steps=a.steps, eval_every=max(1, min(1000, a.steps // 5)), seed=a.seed)
+    out = a.out or pathlib.Path("runs/skill") / a.method
+    print(f"training {a.method} on {len(train)} demos ({len(val)} held out), {a.steps} steps ...", flush=True)
+    pol, hist = skill.train(cfg, train, val)
+    skill.save(pol, out, hist)
+    skill.plot_history(hist, out / "loss.png", a.method)
+    print(f"best validation loss {hist['best_val_loss']:.3e} (|dataset| = {hist['dataset_size']:,}); wrote {out}")
+    return 0
+
+
+def cmd_skill_eval(a: SkillEval) -> int:
+    import jax
+    import numpy as np
+
+    import envs
+    from hybrid_assembly import demos_io, hierarchy, skill
+
+    pol = skill.load(a.policy)
+    train, _ = skill.split_demos(demos_io.load_dir(a.demos))
+    env = envs.load("l_insertion", config_overrides={
+        "start_pose": tuple(float(v) for v in train[0].pose[0]), "collisions": a.collisions,
+        "ft_noise_std": (0.0, 0.0), "episode_length": 501})
+    print(f"evaluating {pol.config.method} from {a.policy}: {a.trials} trials, collisions "
+          f"{'on' if a.collisions else 'off'} ...", flush=True)
+    log = hierarchy.make_skill_rollout(env)(pol, jax.random.split(jax.random.PRNGKey(a.seed + 1), a.trials),
+                                            np.zeros(6, np.float32))
+    st = hierarchy.trial_stats(log, [demos_io.resample(d, 0.05).pose for d in train])
+    print(f"score C:      {st.final_score.mean():.3f} +- {st.final_score.std():.3f} (min {st.final_score.min():.3f})")
+    print(f"reached C>0.9: {st.reached.mean():.0%} of trials, in {st.steps[st.reached].mean() if st.reached.any() else float('nan'):.0f} steps on average")
+    print(f"path length:  {st.path_length.mean() * 1e3:.1f} mm; deviation from the demos {st.deviation.mean() * 1e3:.2f} mm")
+    out = a.out or a.policy
+    out.mkdir(parents=True, exist_ok=True)
+    skill.write_eval(out, st)
+    print(f"wrote {out / 'eval.csv'} and {out / 'eval.png'}")
+    return 0
+
+
+def cmd_experiment_result3(a: ExperimentResult3) -> int:
+    from experiments import result3
+
+    result3.run(result3.Result3Config(demos=a.demos, out=a.out, trials=a.trials, skill_steps=a.skill_steps,
+                                      skill_dir=a.skill_dir, seed=a.seed))
+    return 0
+
+
 COMMANDS = {
     ("env", "info"): (EnvInfo, cmd_env_info),
     ("env", "rollout"): (EnvRollout, cmd_env_rollout),
     ("bench", "env"): (BenchEnv, cmd_bench_env),
+    ("demos", "generate"): (DemosGenerate, cmd_demos_generate),
+    ("demos", "validate"): (DemosValidate, cmd_demos_validate),
+    ("demos", "plot"): (DemosPlot, cmd_demos_plot),
+    ("skill", "train"): (SkillTrain, cmd_skill_train),
+    ("skill", "eval"): (SkillEval, cmd_skill_eval),
+    ("experiment", "result3"): (ExperimentResult3, cmd_experiment_result3),
 }
 
 
 def _usage() -> str:
-    rows = [f"  hybrid-assembly {g + ' ' + c:<12} {cls.__doc__.splitlines()[0]}" for (g, c), (cls, _) in COMMANDS.items()]
+    rows = [f"  hybrid-assembly {g + ' ' + c:<18} {cls.__doc__.splitlines()[0]}" for (g, c), (cls, _) in COMMANDS.items()]
     return "usage: hybrid-assembly GROUP COMMAND [--help] [FLAGS]\n\ncommands:\n" + "\n".join(rows)
 
 

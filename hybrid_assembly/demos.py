@@ -49,6 +49,8 @@ class DemoGenConfig:
     """AR-marker noise std (position [m], angle [rad]); bilateral recordings are exact."""
     min_dwell: float = 1.2
     """Shortest stop at a waypoint [s], so the controller settles (see scripted.time_parameterize)."""
+    seat_tol: tuple[float, float] = (0.0003, 0.005)
+    """A demonstration ends once L is within this of p_h (position [m], rotation [rad])."""
     max_tries: int = 20
     """Redraws allowed per demonstration before giving up."""
 
@@ -104,7 +106,19 @@ def human_targets(p0: np.ndarray, rng: np.random.Generator, dt: float, min_dwell
             seg[:, 4] += rng.uniform(0.01, 0.04) * env_ * np.sin(2 * np.pi * f * tt + 1.0)
         out.extend(seg)
         dwell = min_dwell + (rng.uniform(0.2, 1.0) if rng.random() < 0.5 else 0.0)  # hesitations
-        out.extend([b] * int(round(dwell / dt)))
+        hold = np.repeat(b[None], int(round(dwell / dt)), axis=0)
+        if kinds[i] == "free" and b[2] > 0.022 and rng.random() < 0.7:
+            # Corrective wiggle while holding well above the fixture: the operator rocks the
+            # part in x and theta before committing (slow enough to pass the tracking lag).
+            k = int(round(rng.uniform(1.5, 2.5) / dt))
+            tt = np.arange(k) * dt
+            f = rng.uniform(0.4, 0.8)
+            env_ = np.sin(np.pi * np.arange(k) / k) ** 2
+            wig = np.repeat(b[None], k, axis=0)
+            wig[:, 0] += rng.uniform(1.5, 3.0) * MM * env_ * np.sin(2 * np.pi * f * tt)
+            wig[:, 4] += rng.uniform(0.02, 0.05) * env_ * np.sin(2 * np.pi * f * tt + 1.0)
+            hold = np.concatenate([wig, hold])
+        out.extend(hold)
     return np.stack(out)
 
 
@@ -115,8 +129,11 @@ def generate(seed: int, cfg: DemoGenConfig = DemoGenConfig(), log=print) -> list
     """
     dt = cfg.dt
     n_sub = int(round(dt / 0.002))
+    # The operator stops only once L is fully home (tighter than the env's success test), so
+    # every demonstration ends at the seated goal p_h.
     env = envs.load("l_insertion", config_overrides={"n_substeps": n_sub, "episode_length": 1_000_000,
-                                                     "ft_noise_std": (0.0, 0.0)})
+                                                     "ft_noise_std": (0.0, 0.0), "goal_tol_pos": cfg.seat_tol[0],
+                                                     "goal_tol_rot": cfg.seat_tol[1]})
     action = action_spaces.nominal_action(env.action_space, s=1.0, pd=1.0)
     rollout = jax.jit(jax.vmap(scripted.make_rollout(env), in_axes=(0, 0, None)))
     reset = jax.jit(jax.vmap(env.reset))
@@ -146,7 +163,7 @@ def generate(seed: int, cfg: DemoGenConfig = DemoGenConfig(), log=print) -> list
                 continue
             end = int(np.flatnonzero(succ)[0])
             # Keep recording a short while after seating, like an operator letting go.
-            end = min(end + int(round(0.3 / dt)), len(succ) - 1)
+            end = min(end + int(round(0.5 / dt)), len(succ) - 1)
             pose = np.concatenate([p0[k][None], out["pose"][k, : end + 1]])
             if cfg.source == "ar_marker":
                 noise = streams[i].normal(size=pose.shape) * np.repeat(cfg.marker_noise, 3)

@@ -68,6 +68,8 @@ class SkillConfig:
     """Demonstrations are resampled to this step [s] (the 20 Hz policy rate)."""
     subgoal_every: int = 50
     """n: policy steps between sub-goals at execution (HGCIL)."""
+    std_floor: float = 1e-3
+    """Smallest input std used by the normaliser [m or rad]."""
     val_samples: int = 8192
     """Fixed validation samples drawn from the held-out demonstrations."""
     seed: int = 0
@@ -160,7 +162,9 @@ def train(cfg: SkillConfig, train_demos, val_demos, log: Callable[[str], None] =
     key = jax.random.PRNGKey(cfg.seed)
     k_norm, k_val, k_init, k_train = jax.random.split(key, 4)
     x_big, _ = sample(k_norm, poses, 65536)
-    norm = Normalizer(mean=jnp.mean(x_big, 0), std=jnp.std(x_big, 0) + 1e-6)
+    # The std is floored: coordinates that barely vary in the demos (y, phi, psi) would
+    # otherwise turn the tiny deviations of execution into huge normalised inputs.
+    norm = Normalizer(mean=jnp.mean(x_big, 0), std=jnp.maximum(jnp.std(x_big, 0), cfg.std_floor))
     if val_demos:
         vposes, vlengths = prepare(val_demos, cfg.policy_dt)
         vx, vy = relabel.make_method_sampler(cfg.method, vlengths, cfg.ws_frac, cfg.wm_frac)(
@@ -244,3 +248,57 @@ def load(path: pathlib.Path) -> SkillPolicy:
                 "mean": jnp.zeros(cfg.input_size), "std": jnp.ones(cfg.input_size)}
     state = serialization.from_bytes(template, blob_file.read_bytes())
     return SkillPolicy(params=state["params"], norm=Normalizer(state["mean"], state["std"]), config=cfg)
+
+
+def plot_history(history: dict, path: pathlib.Path, method: str) -> None:
+    """Training and validation loss against steps (log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.semilogy(history["step"], history["train_loss"], label="train (dropout on)")
+    ax.semilogy(history["step"], history["val_loss"], label="validation")
+    ax.set_xlabel("gradient step")
+    ax.set_ylabel("squared error [m^2 + rad^2]")
+    ax.set_title(f"{method} skill policy")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_eval(out: pathlib.Path, stats) -> None:
+    """``eval.csv`` (one row per trial) and ``eval.png`` (x, z, theta of every trial)."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(out / "eval.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["trial", "score", "reached", "steps", "path_length_m", "deviation_m", "start_x", "start_z",
+                    "start_theta"])
+        for b in range(len(stats.final_score)):
+            w.writerow([b, f"{stats.final_score[b]:.4f}", int(stats.reached[b]), int(stats.steps[b]),
+                        f"{stats.path_length[b]:.5f}", f"{stats.deviation[b]:.5f}", f"{stats.starts[b, 0]:.5f}",
+                        f"{stats.starts[b, 2]:.5f}", f"{stats.starts[b, 4]:.5f}"])
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for b in range(len(stats.final_score)):
+        end = int(stats.steps[b])
+        poses = np.concatenate([stats.starts[b][None], stats.poses[b, :end]])
+        t = np.arange(len(poses)) * 0.05
+        for j, (k, sc) in enumerate(((0, 1e3), (2, 1e3), (4, np.rad2deg(1)))):
+            ax[j].plot(t, poses[:, k] * sc, lw=0.8, alpha=0.7)
+    for a, lab in zip(ax, ("x [mm]", "z [mm]", "theta [deg]")):
+        a.set_ylabel(lab)
+        a.grid(alpha=0.3)
+    ax[2].set_xlabel("time [s]")
+    fig.suptitle("skill policy trials")
+    fig.tight_layout()
+    fig.savefig(out / "eval.png", dpi=110)
+    plt.close(fig)

@@ -85,6 +85,8 @@ class SceneConfig:
     """Line-search iterations."""
     cone: str = "pyramidal"
     """Friction cone."""
+    collisions: bool = True
+    """Part-fixture contacts on; off reproduces the paper's trajectory-score test (Result 3)."""
     max_contact_points: int = -1
     """MJX only: keep at most this many contacts (the deepest) per step; -1 keeps all 36."""
 
@@ -162,7 +164,7 @@ def scene_xml(cfg: SceneConfig = SceneConfig()) -> str:
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{cfg.timestep}" integrator="implicitfast" cone="{cfg.cone}" solver="{cfg.solver}"
           iterations="{cfg.iterations}" ls_iterations="{cfg.ls_iterations}" gravity="0 0 -9.81">
-    <flag eulerdamp="disable"/>
+    <flag eulerdamp="disable"{' contact="disable"' if not cfg.collisions else ''}/>
   </option>
   <size memory="2M"/>
   <visual><global offwidth="640" offheight="480"/></visual>
