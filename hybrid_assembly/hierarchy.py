@@ -4,7 +4,11 @@ Per policy step (20 Hz), for a batch of envs in lockstep (``vmap``):
 
 * HGCIL: every ``n`` steps (default 50, 10 % of an episode) ``p_l = pi_s(p, p_h)``, held for
   the phase (paper Fig. 2);
-* GCBC-relabeling and BC: the policy's next pose becomes the target every step;
+* GCBC-relabeling and BC: the policy's next pose ``p'`` sets the target every step. The
+  nominal controller is a first-order lag of rate ``K_p / (1 + K_d)`` (2.9 /s at the stiffest
+  PD), which would close only 14 % of a one-step move per step; so the target is led,
+  ``p + (p' - p) / (1 - exp(-rate dt))``, and the part moves to ``p'`` within about a step
+  (the motion level "transitioning from p to p_l" of Sec. IV-A);
 * the controller tracks the target with fixed nominal gains (no RL yet).
 
 A trial is scored with the paper's ``C = 1 - 20 e_pos - 3 e_rot`` (final position error in
@@ -45,6 +49,8 @@ class ExecConfig:
     """Selection value of the nominal controller (1: position control)."""
     pd: float = 1.0
     """PD gain exponent of the nominal controller."""
+    lead: bool = True
+    """Lead the next-pose targets of GCBC/BC to undo the controller's lag (see module doc)."""
 
 
 def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
@@ -54,6 +60,9 @@ def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
     ``score``, ``done``, ``success`` and ``force_violation``.
     """
     action = action_spaces.nominal_action(env.action_space, s=cfg.s, pd=cfg.pd)
+    gains = action_spaces.action_to_gains(env.action_space, env.config.gains, action)
+    rate = float(np.min(np.asarray(gains.kp_pos / (1.0 + gains.kd_pos))))
+    lead = 1.0 / (1.0 - np.exp(-rate * env.dt)) if cfg.lead else 1.0
 
     def one(policy: skill.SkillPolicy, key, p_h):
         state = env.reset(key)
@@ -67,7 +76,7 @@ def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
             if method == "hgcil":
                 target = jnp.where(i % cfg.subgoal_every == 0, new, target)
             else:
-                target = new
+                target = p + lead * (new - p)
             nxt = env.step(env_lib.set_target(state, target), action)
             p_true = env.true_pose(nxt.pipeline_state.data)
             c = score(p_true, p_h)

@@ -30,3 +30,15 @@ def test_rollout_writes_plot_and_csv(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     rows = (tmp_path / "rollout.csv").read_text().splitlines()
     assert rows[0].startswith("time,target_x") and len(rows) > 100
+
+
+def test_demos_validate_names_file_and_row(tmp_path, capsys):
+    good = tmp_path / "good.csv"
+    good.write_text("time,x,y,z,phi,theta,psi\n0.0,0.01,0,0.02,0,0.1,0\n0.004,0,0,0,0,0,0\n")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,x,y,z,phi,theta,psi\n0.0,0.01,0,0.02,0,0.1,0\n0.004,nan,0,0,0,0,0\n0.008,0,0,0,0,0,0\n")
+    assert cli.main(["demos", "validate", "--paths", str(good)]) == 0
+    assert cli.main(["demos", "validate", "--paths", str(tmp_path)]) == 1
+    out = capsys.readouterr()
+    text = out.out + out.err
+    assert "bad.csv" in text and "row 2" in text and "column x" in text
