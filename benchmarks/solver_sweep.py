@@ -21,34 +21,20 @@ import csv
 import dataclasses
 import pathlib
 
-import hybrid_assembly  # noqa: F401
-import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 import envs
-from envs.l_insertion import measure_state, scene
-from hybrid_assembly import action_spaces, scripted
+import hybrid_assembly  # noqa: F401
+from envs.l_insertion import scene
+from hybrid_assembly import scripted
 
 SETTINGS = [(1, 1), (1, 3), (2, 3), (2, 6), (3, 6), (4, 6), (6, 10), (10, 20), (100, 50)]
 
 
 def record_controls() -> tuple[np.ndarray, list[np.ndarray]]:
-    ov = {"start_range": (0.0,) * 6, "failsafe.force_limit": 1e4, "failsafe.torque_limit": 1e4,
-          "episode_length": 10_000, "ft_noise_std": (0.0, 0.0)}
-    env = envs.load("l_insertion", config_overrides=ov)
-    s0 = jax.jit(env.reset)(jax.random.PRNGKey(0))
-    p0 = np.asarray(measure_state(env, s0).p)
-    action = action_spaces.nominal_action(env.action_space, s=1.0, pd=1.0)
-    roll = scripted.make_rollout(env)
-    ctrls = []
-    for kind in ("straight", "insertion"):
-        t = scripted.time_parameterize(scripted.waypoints(p0, kind), scripted.SEGMENT_SPEEDS, env.dt)
-        if kind == "insertion":
-            t = np.concatenate([t, np.tile([[0, 0, -0.001, 0, 0, 0]], (40, 1))])
-        _, log = roll(s0, jnp.asarray(t, jnp.float32), action)
-        ctrls.append(np.repeat(np.asarray(log["ctrl"]), env.config.n_substeps, axis=0))  # hold per tick
+    env, s0, logs = scripted.contact_rich_logs(noise=False)
+    ctrls = [np.repeat(logs[k]["ctrl"], env.config.n_substeps, axis=0) for k in ("straight", "insertion")]  # per tick
     return np.asarray(s0.pipeline_state.data.qpos), ctrls
 
 

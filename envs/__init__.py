@@ -8,9 +8,10 @@
 
 from __future__ import annotations
 
-import hybrid_assembly  # noqa: F401  (sets XLA flags before JAX starts)
+from collections.abc import Callable
+from typing import Any
 
-from typing import Any, Callable
+import hybrid_assembly  # noqa: F401  (sets XLA flags before JAX starts)
 
 _REGISTRY: dict[str, tuple[Callable[..., Any], Callable[[], Any]]] = {}
 

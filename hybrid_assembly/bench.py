@@ -27,13 +27,12 @@ import subprocess
 import time
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
 
 import envs
-from hybrid_assembly import action_spaces, scripted
+from hybrid_assembly import scripted
 
 
 def git_sha() -> str:
@@ -143,23 +142,12 @@ def contact_states(env, n: int) -> tuple[np.ndarray, np.ndarray]:
     candidate contact every step whatever the state).
     """
     m = env.mj_model
-    ov = {"start_range": (0.0,) * 6, "failsafe.force_limit": 1e4, "failsafe.torque_limit": 1e4,
-          "episode_length": 10_000}
-    res_env = envs.load("l_insertion", config_overrides=ov)
-    state0 = jax.jit(res_env.reset)(jax.random.PRNGKey(0))
-    p0 = np.asarray(envs.l_insertion.measure_state(res_env, state0).p)
-    action = action_spaces.nominal_action(res_env.action_space, s=1.0, pd=1.0)
-
-    roll = scripted.make_rollout(res_env)
+    _, _, logs = scripted.contact_rich_logs()
     picked = []
-    for kind in ("straight", "insertion"):
-        targets = scripted.time_parameterize(scripted.waypoints(p0, kind), scripted.SEGMENT_SPEEDS, res_env.dt)
-        if kind == "insertion":
-            targets = np.concatenate([targets, np.tile([[0, 0, -0.001, 0, 0, 0]], (40, 1))])
-        _, log = roll(state0, jnp.asarray(targets, jnp.float32), action)
-        picked.append((np.asarray(log["qpos"]), np.asarray(log["qvel"]), np.asarray(log["ctrl"])))
+    for kind, log in logs.items():
+        picked.append((log["qpos"], log["qvel"], log["ctrl"]))
         # The same rollouts double as a correctness check on the benchmarked device.
-        CHECKS[f"scripted_{kind}_seated"] = bool(np.asarray(log["success"]).any())
+        CHECKS[f"scripted_{kind}_seated"] = bool(log["success"].any())
     d = mujoco.MjData(m)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     states, ctrls = [], []

@@ -187,3 +187,31 @@ def kinematic_min_distance(env: env_lib.LInsertion, wps: np.ndarray, samples_per
             for k in range(d.ncon):
                 worst = min(worst, d.contact[k].dist)
     return float(worst) if np.isfinite(worst) else float("inf")
+
+
+def contact_rich_logs(noise: bool = True):
+    """Two contact-rich scripted rollouts with the force fail-safe lifted (for benchmarks).
+
+    ``straight``: the straight line jammed against the lip; ``insertion``: the insertion path
+    followed by 2 s pressed 1 mm into the seat. Returns ``(env, initial_state, {kind: log})``
+    with the per-step logs of :func:`make_rollout` as numpy arrays.
+    """
+    import envs
+
+    ov = {"start_range": (0.0,) * 6, "failsafe.force_limit": 1e4, "failsafe.torque_limit": 1e4,
+          "episode_length": 10_000}
+    if not noise:
+        ov["ft_noise_std"] = (0.0, 0.0)
+    env = envs.load("l_insertion", config_overrides=ov)
+    state0 = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    p0 = np.asarray(env_lib.measure_state(env, state0).p)
+    action = action_spaces.nominal_action(env.action_space, s=1.0, pd=1.0)
+    roll = make_rollout(env)
+    logs = {}
+    for kind in ("straight", "insertion"):
+        targets = time_parameterize(waypoints(p0, kind), SEGMENT_SPEEDS, env.dt)
+        if kind == "insertion":
+            targets = np.concatenate([targets, np.tile([[0, 0, -0.001, 0, 0, 0]], (40, 1))])
+        _, log = roll(state0, jnp.asarray(targets, jnp.float32), action)
+        logs[kind] = jax.tree.map(np.asarray, log)
+    return env, state0, logs

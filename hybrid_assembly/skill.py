@@ -26,7 +26,7 @@ import dataclasses
 import json
 import pathlib
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import flax.linen as nn
 import jax

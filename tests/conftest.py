@@ -4,11 +4,11 @@ import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-import hybrid_assembly  # noqa: E402,F401  (XLA flags before JAX starts)
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
 import envs  # noqa: E402
+import hybrid_assembly  # noqa: E402,F401  (XLA flags before JAX starts)
 
 
 @pytest.fixture(scope="session")

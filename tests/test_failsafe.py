@@ -3,9 +3,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from hybrid_assembly import action_spaces
+from hybrid_assembly import action_spaces, ur3e
 from hybrid_assembly import failsafe as F
-from hybrid_assembly import ur3e
 
 RANGE = jnp.asarray(ur3e.JOINT_RANGE)
 

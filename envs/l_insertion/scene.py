@@ -142,7 +142,7 @@ def scene_xml(cfg: SceneConfig = SceneConfig()) -> str:
     # Part frame in the flange frame: part x = flange y, part y = flange x, part z = -flange z.
     # "part_nominal" is where the robot believes the part frame is (the nominal grasp); "part"
     # moves with L itself, so a randomised grasp offset shifts L but not the robot's belief.
-    part = [f'<site name="flange" size="0.004" rgba="1 0 0 1"/>',
+    part = ['<site name="flange" size="0.004" rgba="1 0 0 1"/>',
             f'<site name="part_nominal" pos="0 0 {cfg.grasp_offset + h:.7g}" quat="0 0.70710678118 0.70710678118 0" size="0.002"/>',
             f'<body name="part" pos="0 0 {cfg.grasp_offset + h:.7g}" quat="0 0.70710678118 0.70710678118 0">',
             f'  <inertial pos="{cfg.leg_thickness:.4g} 0 {h / 2:.4g}" mass="{cfg.part_mass}" diaginertia="1e-5 1e-5 1e-5"/>',
