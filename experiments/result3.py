@@ -75,6 +75,9 @@ def run(cfg: Result3Config, log=print) -> list[dict]:
     if not 0 <= cfg.start_demo < len(train):
         raise ValueError(f"start_demo must index the {len(train)} training demos, got {cfg.start_demo}")
     cfg.out.mkdir(parents=True, exist_ok=True)
+    import json
+
+    (cfg.out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1, default=str))
     policies = _policies(cfg, train, val, log)
     start = train[cfg.start_demo].pose[0]
     demo_poses = [demos_io.resample(d, 0.05).pose for d in train]

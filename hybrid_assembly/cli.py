@@ -159,7 +159,8 @@ def cmd_env_rollout(a: EnvRollout) -> int:
     print(f"wall-clock:       {wall:.1f} s (compilation included)")
     a.out.mkdir(parents=True, exist_ok=True)
     envtools.write_rollout_csv(a.out / "rollout.csv", res)
-    print(f"wrote {a.out / 'rollout.csv'}")
+    envtools.write_config(a.out / "config.json", env.config, command=dataclasses.asdict(a))
+    print(f"wrote {a.out / 'rollout.csv'} and config.json")
     if a.plot:
         envtools.plot_rollout(a.out / "rollout.png", res, f"scripted {a.path} rollout (success: {res.succeeded})")
         print(f"wrote {a.out / 'rollout.png'}")
@@ -340,7 +341,10 @@ def cmd_skill_eval(a: SkillEval) -> int:
     out = a.out or a.policy
     out.mkdir(parents=True, exist_ok=True)
     skill.write_eval(out, st)
-    print(f"wrote {out / 'eval.csv'} and {out / 'eval.png'}")
+    from hybrid_assembly import envtools
+
+    envtools.write_config(out / "eval_config.json", env.config, command=dataclasses.asdict(a))
+    print(f"wrote {out / 'eval.csv'}, {out / 'eval.png'} and eval_config.json")
     return 0
 
 

@@ -63,6 +63,13 @@ def model_summary(env: env_lib.LInsertion) -> str:
     return "\n".join(lines)
 
 
+def write_config(path: pathlib.Path, cfg, **extra) -> None:
+    """The resolved (frozen dataclass) config as JSON beside a run's outputs."""
+    import json
+
+    path.write_text(json.dumps({"config": dataclasses.asdict(cfg), **extra}, indent=1, default=str))
+
+
 def write_rollout_csv(path: pathlib.Path, result) -> None:
     names = ["x", "y", "z", "phi", "theta", "psi"]
     header = (["time"] + [f"target_{n}" for n in names] + [f"pose_{n}" for n in names]

@@ -30,6 +30,10 @@ def test_rollout_writes_plot_and_csv(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     rows = (tmp_path / "rollout.csv").read_text().splitlines()
     assert rows[0].startswith("time,target_x") and len(rows) > 100
+    import json
+
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    assert cfg["config"]["action_space"] == "P-14" and cfg["command"]["path"] == "insertion"
 
 
 def test_demos_validate_names_file_and_row(tmp_path, capsys):
