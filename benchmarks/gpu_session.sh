@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # One full GPU session for the env benchmark: install the carried wheels, check, time, write
 # results. Run through the device tool from the repo root, with .whl/ carried:
-#   HYBRID_ASSEMBLY_GIT_SHA=$(git rev-parse HEAD) bash benchmarks/gpu_session.sh
+#   HYBRID_ASSEMBLY_GIT_SHA=<sha> bash benchmarks/gpu_session.sh   (write the literal output of
+#   `git rev-parse HEAD` from this machine: the device copy has no git metadata)
+# Knobs: BATCHES, STEPS, CPU_ROLLOUTS, BENCH_TIMEOUT, SKIP_CHECKS, SKIP_MAIN, SWEEP="field=value ...".
 # Results go to $OUT/results.jsonl (append them to benchmarks/results.jsonl here) and the
 # log to $OUT/gpu_session.log.
 set -uo pipefail
