@@ -1,0 +1,545 @@
+"""Soft Actor-Critic (Haarnoja et al. 2018, "Soft Actor-Critic Algorithms and Applications").
+
+Equation numbers refer to that paper (arXiv:1812.05905):
+
+* soft Q target (eq. 3, sampled as in eq. 8 with a target critic)::
+
+      y = reward_scale * r + gamma * d * (min_i Q_target_i(s', a') - alpha * log pi(a'|s')),
+      a' ~ pi(.|s')
+
+* critic loss (eq. 5), summed over the twin critics::
+
+      J_Q = sum_i 0.5 * (Q_i(s, a) - stop_gradient(y))^2
+
+* actor loss (eq. 7, reparameterised as in eq. 9-11)::
+
+      J_pi = stop_gradient(alpha) * log pi(a~|s) - min_i Q_i(s, a~),  a~ = tanh(mu + sigma * eps)
+
+* temperature loss (eq. 18), on ``log alpha``::
+
+      J(alpha) = -log_alpha * stop_gradient(log pi(a~|s) + target_entropy)
+
+Actions are squashed into ``[-1, 1]`` by ``tanh``; the change of variables (paper
+appendix C, eq. 26) subtracts ``sum_j log(1 - tanh(u_j)^2)``, computed stably as
+``2 * (log 2 - u - softplus(-2 u))``.
+
+Each loss is written for ONE transition and :func:`make_losses` returns those; the
+batched versions in :func:`batch_losses` vmap them over the batch (one PRNG key per
+transition, ``jax.random.split(key, batch)``) and average. All state is the named pytree
+:class:`SACState`; :func:`update` is one jitted gradient step of critic, actor and
+temperature followed by the Polyak target update.
+
+A tiny JAX continuous-control task (a 2-D point mass, :func:`point_mass_reset`,
+:func:`point_mass_step`) and a fully jitted training loop (:func:`train_point_mass`) live
+here too, for testing that the agent actually learns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from functools import partial
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from hybrid_assembly import replay
+from hybrid_assembly.replay import Transition
+
+LOG_STD_MIN = -5.0
+"""Lower clip of the actor's log standard deviation."""
+LOG_STD_MAX = 2.0
+"""Upper clip of the actor's log standard deviation."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SACConfig:
+    """Hyperparameters of SAC (defaults: paper Table 1)."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of actor and each critic."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the critics."""
+    alpha_lr: float = 3e-4
+    """Adam learning rate of ``log alpha``."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak target smoothing coefficient: ``target <- tau * online + (1 - tau) * target``."""
+    batch_size: int = 256
+    """Minibatch size per gradient step."""
+    init_alpha: float = 1.0
+    """Initial temperature ``alpha``."""
+    target_entropy: float | None = None
+    """Entropy target of eq. 18; ``None`` means ``-action_size``."""
+    reward_scale: float = 1.0
+    """Multiplier on rewards in the soft Q target."""
+
+    def entropy_target(self, action_size: int) -> float:
+        """The effective target entropy (``-action_size`` unless set)."""
+        return -float(action_size) if self.target_entropy is None else float(self.target_entropy)
+
+
+# ----------------------------------------------------------------------------- networks
+
+
+class Actor(nn.Module):
+    """Tanh-Gaussian policy head: ``obs -> (mean, log_std)`` of the pre-squash Gaussian."""
+
+    hidden: tuple[int, ...]
+    """Hidden layer widths."""
+    action_size: int
+    """Action dimension."""
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        x = obs
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        out = nn.Dense(2 * self.action_size)(x)
+        mean, log_std = jnp.split(out, 2, axis=-1)
+        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+
+
+class _QNet(nn.Module):
+    hidden: tuple[int, ...]
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(1)(x)[..., 0]
+
+
+class TwinCritic(nn.Module):
+    """Twin soft Q-functions: ``(obs, action) -> [Q_1, Q_2]`` (last axis of size 2)."""
+
+    hidden: tuple[int, ...]
+    """Hidden layer widths of each Q network."""
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        x = jnp.concatenate([obs, action], axis=-1)
+        return jnp.stack([_QNet(self.hidden, name="q1")(x), _QNet(self.hidden, name="q2")(x)], axis=-1)
+
+
+class SACNetworks(NamedTuple):
+    """The actor and critic modules."""
+
+    actor: Actor
+    critic: TwinCritic
+
+
+def make_networks(action_size: int, config: SACConfig) -> SACNetworks:
+    """Builds actor and twin critic with ``config.hidden`` layers."""
+    hidden = tuple(config.hidden)
+    return SACNetworks(actor=Actor(hidden, action_size), critic=TwinCritic(hidden))
+
+
+def tanh_log_det_jacobian(u: jax.Array) -> jax.Array:
+    """``log(1 - tanh(u)^2)`` elementwise, stably: ``2 * (log 2 - u - softplus(-2 u))``."""
+    return 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+
+
+def sample_action(mean: jax.Array, log_std: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Reparameterised sample from the tanh-Gaussian and its log-density (eq. 11, eq. 26).
+
+    ``u = mean + exp(log_std) * eps`` with ``eps = jax.random.normal(key, mean.shape)``,
+    ``a = tanh(u)``, and ``log pi(a|s) = sum_j [log N(u_j; mean_j, std_j) - log(1 - tanh(u_j)^2)]``.
+
+    Args:
+      mean: Pre-squash mean ``[..., A]``.
+      log_std: Pre-squash log standard deviation ``[..., A]``.
+      key: PRNG key.
+
+    Returns:
+      ``(action, log_prob)`` with shapes ``[..., A]`` and ``[...]``.
+    """
+    eps = jax.random.normal(key, mean.shape, mean.dtype)
+    u = mean + jnp.exp(log_std) * eps
+    gauss = -0.5 * eps**2 - log_std - 0.5 * math.log(2.0 * math.pi)
+    log_prob = jnp.sum(gauss - tanh_log_det_jacobian(u), axis=-1)
+    return jnp.tanh(u), log_prob
+
+
+# ----------------------------------------------------------------------------- losses
+
+
+def make_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Callable, Callable]:
+    """Per-transition SAC losses.
+
+    Args:
+      networks: Actor and twin critic.
+      config: Hyperparameters (``gamma``, ``reward_scale``, ``target_entropy``).
+
+    Returns:
+      ``(critic_loss, actor_loss, alpha_loss)``, each for ONE unbatched transition,
+      returning ``(loss, metrics)``:
+
+      * ``critic_loss(critic_params, target_critic_params, actor_params, log_alpha, t, key)``
+        (eq. 3/5/8; ``key`` samples ``a' ~ pi(.|s')``),
+      * ``actor_loss(actor_params, critic_params, log_alpha, t, key)`` (eq. 7/9; ``key``
+        samples ``a~ ~ pi(.|s)``),
+      * ``alpha_loss(log_alpha, actor_params, t, key)`` (eq. 18; ``key`` samples ``a~``).
+    """
+    actor, critic = networks
+    action_size = actor.action_size
+    target_entropy = config.entropy_target(action_size)
+
+    def critic_loss(critic_params, target_critic_params, actor_params, log_alpha, t: Transition, key):
+        alpha = jnp.exp(log_alpha)
+        mean, log_std = actor.apply(actor_params, t.next_obs)
+        next_action, next_log_prob = sample_action(mean, log_std, key)
+        q_next = jnp.min(critic.apply(target_critic_params, t.next_obs, next_action))
+        target = config.reward_scale * t.reward + config.gamma * t.discount * (q_next - alpha * next_log_prob)
+        target = jax.lax.stop_gradient(target)
+        q = critic.apply(critic_params, t.obs, t.action)
+        loss = 0.5 * jnp.sum((q - target) ** 2)
+        return loss, {"critic_loss": loss, "q1": q[0], "q2": q[1], "q_target": target}
+
+    def actor_loss(actor_params, critic_params, log_alpha, t: Transition, key):
+        alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
+        mean, log_std = actor.apply(actor_params, t.obs)
+        action, log_prob = sample_action(mean, log_std, key)
+        q = jnp.min(critic.apply(critic_params, t.obs, action))
+        loss = alpha * log_prob - q
+        return loss, {"actor_loss": loss, "entropy": -log_prob}
+
+    def alpha_loss(log_alpha, actor_params, t: Transition, key):
+        mean, log_std = actor.apply(actor_params, t.obs)
+        _, log_prob = sample_action(mean, log_std, key)
+        loss = -log_alpha * jax.lax.stop_gradient(log_prob + target_entropy)
+        return loss, {"alpha_loss": loss, "alpha": jnp.exp(log_alpha)}
+
+    return critic_loss, actor_loss, alpha_loss
+
+
+def batched(loss_fn: Callable, num_params: int) -> Callable:
+    """Vmaps a per-transition loss over a batch and averages loss and metrics.
+
+    Args:
+      loss_fn: ``loss_fn(*params, transition, key) -> (loss, metrics)`` for one transition.
+      num_params: How many leading arguments are shared (not vmapped) parameters.
+
+    Returns:
+      ``fn(*params, batch, key) -> (mean_loss, mean_metrics)``; transition ``i`` gets key
+      ``jax.random.split(key, batch)[i]``.
+    """
+
+    def fn(*args):
+        params, batch, key = args[:num_params], args[num_params], args[num_params + 1]
+        n = jax.tree_util.tree_leaves(batch)[0].shape[0]
+        keys = jax.random.split(key, n)
+        in_axes = (None,) * num_params + (0, 0)
+        loss, metrics = jax.vmap(loss_fn, in_axes=in_axes)(*params, batch, keys)
+        return jnp.mean(loss), jax.tree_util.tree_map(jnp.mean, metrics)
+
+    return fn
+
+
+def batch_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Callable, Callable]:
+    """The losses of :func:`make_losses`, vmapped and averaged over a batch (see :func:`batched`)."""
+    critic_loss, actor_loss, alpha_loss = make_losses(networks, config)
+    return batched(critic_loss, 4), batched(actor_loss, 3), batched(alpha_loss, 2)
+
+
+# ----------------------------------------------------------------------------- state
+
+
+@struct.dataclass
+class SACState:
+    """All learner state of SAC."""
+
+    actor_params: Any
+    """Policy parameters."""
+    actor_opt_state: Any
+    """Adam state of the policy."""
+    critic_params: Any
+    """Twin critic parameters."""
+    critic_opt_state: Any
+    """Adam state of the critics."""
+    target_critic_params: Any
+    """Polyak-averaged target critic parameters."""
+    log_alpha: jax.Array
+    """Log temperature ``log alpha``."""
+    alpha_opt_state: Any
+    """Adam state of ``log alpha``."""
+    step: jax.Array
+    """Number of gradient steps taken."""
+    config: SACConfig = struct.field(pytree_node=False)
+    """Hyperparameters (static)."""
+    action_size: int = struct.field(pytree_node=False)
+    """Action dimension (static)."""
+
+
+def _optimizers(config: SACConfig):
+    return optax.adam(config.actor_lr), optax.adam(config.critic_lr), optax.adam(config.alpha_lr)
+
+
+def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SACConfig()) -> SACState:
+    """Initialises networks, optimisers and temperature; the target critic copies the critic.
+
+    Args:
+      key: PRNG key.
+      obs_size: Observation dimension.
+      action_size: Action dimension.
+      config: Hyperparameters.
+
+    Returns:
+      The initial :class:`SACState` (``step = 0``, ``log_alpha = log(init_alpha)``).
+    """
+    actor, critic = make_networks(action_size, config)
+    k_actor, k_critic = jax.random.split(key)
+    obs, act = jnp.zeros((obs_size,)), jnp.zeros((action_size,))
+    actor_params = actor.init(k_actor, obs)
+    critic_params = critic.init(k_critic, obs, act)
+    log_alpha = jnp.asarray(math.log(config.init_alpha), jnp.float32)
+    actor_opt, critic_opt, alpha_opt = _optimizers(config)
+    return SACState(
+        actor_params=actor_params,
+        actor_opt_state=actor_opt.init(actor_params),
+        critic_params=critic_params,
+        critic_opt_state=critic_opt.init(critic_params),
+        target_critic_params=jax.tree_util.tree_map(jnp.copy, critic_params),
+        log_alpha=log_alpha,
+        alpha_opt_state=alpha_opt.init(log_alpha),
+        step=jnp.zeros((), jnp.int32),
+        config=config,
+        action_size=action_size,
+    )
+
+
+def polyak(online: Any, target: Any, tau: float) -> Any:
+    """Polyak averaging ``target <- tau * online + (1 - tau) * target`` (paper Alg. 1)."""
+    return jax.tree_util.tree_map(lambda o, t: tau * o + (1.0 - tau) * t, online, target)
+
+
+@jax.jit
+def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState, dict]:
+    """One SAC gradient step (paper Algorithm 1, inner loop).
+
+    In order: a critic step on eq. 5 (targets from the target critic and the current
+    actor), an actor step on eq. 7 against the *updated* critic, a temperature step on
+    eq. 18 with the *pre-update* actor's samples, then the Polyak target update with the
+    updated critic.
+
+    Args:
+      state: Learner state.
+      batch: Batch of transitions, leading axis ``[B]``.
+      key: PRNG key.
+
+    Returns:
+      ``(new_state, metrics)``, metrics averaged over the batch.
+    """
+    config = state.config
+    networks = make_networks(state.action_size, config)
+    critic_loss, actor_loss, alpha_loss = batch_losses(networks, config)
+    actor_opt, critic_opt, alpha_opt = _optimizers(config)
+    k_critic, k_actor, k_alpha = jax.random.split(key, 3)
+
+    (_, c_metrics), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(
+        state.critic_params, state.target_critic_params, state.actor_params, state.log_alpha, batch, k_critic
+    )
+    c_updates, critic_opt_state = critic_opt.update(c_grads, state.critic_opt_state, state.critic_params)
+    critic_params = optax.apply_updates(state.critic_params, c_updates)
+
+    (_, al_metrics), al_grad = jax.value_and_grad(alpha_loss, has_aux=True)(
+        state.log_alpha, state.actor_params, batch, k_alpha
+    )
+    al_updates, alpha_opt_state = alpha_opt.update(al_grad, state.alpha_opt_state, state.log_alpha)
+    log_alpha = optax.apply_updates(state.log_alpha, al_updates)
+
+    (_, a_metrics), a_grads = jax.value_and_grad(actor_loss, has_aux=True)(
+        state.actor_params, critic_params, state.log_alpha, batch, k_actor
+    )
+    a_updates, actor_opt_state = actor_opt.update(a_grads, state.actor_opt_state, state.actor_params)
+    actor_params = optax.apply_updates(state.actor_params, a_updates)
+
+    new_state = state.replace(
+        actor_params=actor_params,
+        actor_opt_state=actor_opt_state,
+        critic_params=critic_params,
+        critic_opt_state=critic_opt_state,
+        target_critic_params=polyak(critic_params, state.target_critic_params, config.tau),
+        log_alpha=log_alpha,
+        alpha_opt_state=alpha_opt_state,
+        step=state.step + 1,
+    )
+    return new_state, {**c_metrics, **a_metrics, **al_metrics}
+
+
+def _actor_from_params(actor_params: Any) -> Actor:
+    """Rebuilds the :class:`Actor` module whose parameters these are."""
+    layers = actor_params["params"]
+    names = sorted(layers, key=lambda n: int(n.split("_")[-1]))
+    widths = [layers[n]["kernel"].shape[1] for n in names]
+    return Actor(hidden=tuple(widths[:-1]), action_size=widths[-1] // 2)
+
+
+def select_action(actor_params: Any, obs: jax.Array, key: jax.Array, deterministic: bool = False) -> jax.Array:
+    """Acts with the policy: ``tanh(mean)`` if ``deterministic`` else a sample (eq. 11).
+
+    Args:
+      actor_params: Policy parameters (the architecture is read off their shapes).
+      obs: Observation(s) ``[..., obs_size]``.
+      key: PRNG key (unused when deterministic).
+      deterministic: Python bool; ``True`` for evaluation.
+
+    Returns:
+      Action(s) in ``[-1, 1]``, shape ``[..., action_size]``.
+    """
+    mean, log_std = _actor_from_params(actor_params).apply(actor_params, obs)
+    if deterministic:
+        return jnp.tanh(mean)
+    return sample_action(mean, log_std, key)[0]
+
+
+# ----------------------------------------------------------------------------- point mass
+
+
+@struct.dataclass
+class PointMassState:
+    """State of a batch of 2-D point-mass environments."""
+
+    pos: jax.Array
+    """Positions ``[N, 2]``."""
+    vel: jax.Array
+    """Velocities ``[N, 2]``."""
+    goal: jax.Array
+    """Goals ``[N, 2]``."""
+
+
+POINT_MASS_OBS = 4
+"""Observation size of the point mass: ``(goal - pos, vel)``."""
+POINT_MASS_ACT = 2
+"""Action size of the point mass: force in ``[-1, 1]^2``."""
+POINT_MASS_STEPS = 50
+"""Episode length of the point mass."""
+
+
+def point_mass_obs(s: PointMassState) -> jax.Array:
+    """Observation ``concat(goal - pos, vel)``, ``[N, 4]``."""
+    return jnp.concatenate([s.goal - s.pos, s.vel], axis=-1)
+
+
+def point_mass_reset(key: jax.Array, num_envs: int) -> PointMassState:
+    """Start and goal uniform in ``[-1, 1]^2``, at rest."""
+    k_pos, k_goal = jax.random.split(key)
+    return PointMassState(
+        pos=jax.random.uniform(k_pos, (num_envs, 2), minval=-1.0, maxval=1.0),
+        vel=jnp.zeros((num_envs, 2)),
+        goal=jax.random.uniform(k_goal, (num_envs, 2), minval=-1.0, maxval=1.0),
+    )
+
+
+def point_mass_step(s: PointMassState, action: jax.Array) -> tuple[PointMassState, jax.Array]:
+    """Damped double integrator: ``v' = 0.9 v + 0.2 clip(a)``, ``p' = clip(p + 0.1 v', -2, 2)``.
+
+    Returns:
+      ``(next_state, reward)`` with reward ``-||p' - goal||``, ``[N]``.
+    """
+    vel = 0.9 * s.vel + 0.2 * jnp.clip(action, -1.0, 1.0)
+    pos = jnp.clip(s.pos + 0.1 * vel, -2.0, 2.0)
+    nxt = s.replace(pos=pos, vel=vel)
+    return nxt, -jnp.linalg.norm(pos - s.goal, axis=-1)
+
+
+def _rollout(policy: Callable, key: jax.Array, num_envs: int):
+    """One episode of ``num_envs`` point masses in lockstep; returns (transitions [T, N], returns [N])."""
+    k_reset, k_act = jax.random.split(key)
+    s0 = point_mass_reset(k_reset, num_envs)
+
+    def step(s, k):
+        obs = point_mass_obs(s)
+        action = policy(obs, k)
+        nxt, reward = point_mass_step(s, action)
+        # Episodes end on a time limit, not a terminal: discount stays 1.
+        t = Transition(obs, action, reward, jnp.ones_like(reward), point_mass_obs(nxt))
+        return nxt, t
+
+    _, traj = jax.lax.scan(step, s0, jax.random.split(k_act, POINT_MASS_STEPS))
+    return traj, jnp.sum(traj.reward, axis=0)
+
+
+@partial(jax.jit, static_argnames=("policy", "num_envs"))
+def evaluate_point_mass(policy: Callable, key: jax.Array, num_envs: int = 64) -> jax.Array:
+    """Mean undiscounted episode return of ``policy(obs [N, 4], key) -> action [N, 2]``."""
+    return jnp.mean(_rollout(policy, key, num_envs)[1])
+
+
+def random_policy(obs: jax.Array, key: jax.Array) -> jax.Array:
+    """Uniform random actions in ``[-1, 1]^2``."""
+    return jax.random.uniform(key, obs.shape[:-1] + (POINT_MASS_ACT,), minval=-1.0, maxval=1.0)
+
+
+def train_point_mass(
+    seed: int = 0,
+    num_envs: int = 16,
+    num_epochs: int = 30,
+    updates_per_epoch: int = 100,
+    warmup_epochs: int = 1,
+    config: SACConfig = SACConfig(hidden=(64, 64)),
+    capacity: int = 100_000,
+    eval_envs: int = 64,
+) -> tuple[float, SACState]:
+    """Trains SAC on the point mass; returns the deterministic policy's evaluation return.
+
+    Each epoch is one jitted call: an episode of ``num_envs`` envs in lockstep (uniform
+    random actions during the first ``warmup_epochs``), inserted into the replay buffer,
+    then ``updates_per_epoch`` :func:`update` steps under ``lax.scan``.
+
+    Args:
+      seed: PRNG seed.
+      num_envs: Parallel environments.
+      num_epochs: Number of epochs.
+      updates_per_epoch: Gradient steps per epoch.
+      warmup_epochs: Leading epochs collected with the random policy.
+      config: SAC hyperparameters.
+      capacity: Replay capacity.
+      eval_envs: Episodes in the final evaluation.
+
+    Returns:
+      ``(mean evaluation return, final SACState)``.
+    """
+    key = jax.random.PRNGKey(seed)
+    key, k_init = jax.random.split(key)
+    state = init(k_init, POINT_MASS_OBS, POINT_MASS_ACT, config)
+    example = Transition(
+        jnp.zeros(POINT_MASS_OBS), jnp.zeros(POINT_MASS_ACT), jnp.zeros(()), jnp.zeros(()), jnp.zeros(POINT_MASS_OBS)
+    )
+    buffer = replay.init(capacity, example)
+
+    @jax.jit
+    def epoch(state, buffer, key, explore_randomly):
+        k_roll, k_upd = jax.random.split(key)
+
+        def policy(obs, k):
+            sac = select_action(state.actor_params, obs, k)
+            return jnp.where(explore_randomly, random_policy(obs, k), sac)
+
+        traj, returns = _rollout(policy, k_roll, num_envs)
+        buffer = replay.insert(buffer, jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), traj))
+
+        def one_update(state, k):
+            k_sample, k_step = jax.random.split(k)
+            batch = replay.sample(buffer, k_sample, config.batch_size)
+            return update(state, batch, k_step)
+
+        state, metrics = jax.lax.scan(one_update, state, jax.random.split(k_upd, updates_per_epoch))
+        return state, buffer, jnp.mean(returns), jax.tree_util.tree_map(jnp.mean, metrics)
+
+    for i in range(num_epochs):
+        key, k = jax.random.split(key)
+        state, buffer, _, _ = epoch(state, buffer, k, jnp.asarray(i < warmup_epochs))
+
+    key, k_eval = jax.random.split(key)
+    params = state.actor_params
+    eval_return = evaluate_point_mass(lambda o, k: select_action(params, o, k, deterministic=True), k_eval, eval_envs)
+    return float(eval_return), state
