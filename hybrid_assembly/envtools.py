@@ -118,13 +118,3 @@ def plot_rollout(path: pathlib.Path, result, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-@dataclasses.dataclass(frozen=True)
-class RolloutSummary:
-    success: bool
-    time_to_insert: float
-    peak_force: float
-    force_violation: bool
-    final_pos_error_mm: float
-    steps: int

@@ -66,8 +66,6 @@ class SkillConfig:
     """W_m as a fraction of each trajectory's length."""
     policy_dt: float = 0.05
     """Demonstrations are resampled to this step [s] (the 20 Hz policy rate)."""
-    subgoal_every: int = 50
-    """n: policy steps between sub-goals at execution (HGCIL)."""
     std_floor: float = 1e-3
     """Smallest input std used by the normaliser [m or rad]."""
     val_samples: int = 8192
@@ -241,6 +239,10 @@ def load(path: pathlib.Path) -> SkillPolicy:
     if meta.get("format") != "hybrid-assembly-skill":
         raise ValueError(f"{cfg_file} is not a hybrid-assembly skill policy")
     c = meta["config"]
+    known = {f.name for f in dataclasses.fields(SkillConfig)}
+    unknown = sorted(set(c) - known)
+    if unknown:
+        raise ValueError(f"{cfg_file}: unknown skill config fields {unknown}")
     c["hidden"] = tuple(c["hidden"])
     cfg = SkillConfig(**c)
     net = SkillMLP(cfg.hidden, cfg.dropout)
