@@ -53,6 +53,16 @@ class ExecConfig:
     """Lead the next-pose targets of GCBC/BC to undo the controller's lag (see module doc)."""
 
 
+def lead_factor(env: env_lib.LInsertion, s: float = 1.0, pd: float = 1.0) -> float:
+    """``1 / (1 - exp(-rate dt))``: how far to lead a next-pose target so that the nominal
+    controller (selection ``s``, PD exponent ``pd``), a first-order lag of rate
+    ``K_p / (1 + K_d)``, closes the move within about one policy step (see module doc)."""
+    action = action_spaces.nominal_action(env.action_space, s=s, pd=pd)
+    gains = action_spaces.action_to_gains(env.action_space, env.config.gains, action)
+    rate = float(np.min(np.asarray(gains.kp_pos / (1.0 + gains.kd_pos))))
+    return 1.0 / (1.0 - np.exp(-rate * env.dt))
+
+
 def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
     """Jitted ``rollout(policy, keys, p_h) -> log`` for a batch of trials (one key each).
 
@@ -60,9 +70,7 @@ def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
     ``score``, ``done``, ``success`` and ``force_violation``.
     """
     action = action_spaces.nominal_action(env.action_space, s=cfg.s, pd=cfg.pd)
-    gains = action_spaces.action_to_gains(env.action_space, env.config.gains, action)
-    rate = float(np.min(np.asarray(gains.kp_pos / (1.0 + gains.kd_pos))))
-    lead = 1.0 / (1.0 - np.exp(-rate * env.dt)) if cfg.lead else 1.0
+    lead = lead_factor(env, cfg.s, cfg.pd) if cfg.lead else 1.0
 
     def one(policy: skill.SkillPolicy, key, p_h):
         state = env.reset(key)

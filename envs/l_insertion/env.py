@@ -347,6 +347,16 @@ class LInsertion(brax_base.Env):
         ])
         return jnp.nan_to_num(obs, nan=0.0, posinf=10.0, neginf=-10.0)
 
+    def retarget(self, state: brax_base.State, target: jax.Array) -> brax_base.State:
+        """Set the tracking target ``p_l`` of one env's state and refresh the pose-error part
+        of its observation (the wrench, twist and last-action parts are kept as measured)."""
+        ps = state.pipeline_state
+        target = jnp.broadcast_to(jnp.asarray(target, ps.target.dtype), ps.target.shape)
+        p = measure_state(self, state).p
+        p_e = spatial.pose_error(target, p) / jnp.asarray(self._config.reward.p_max)
+        obs = state.obs.at[:6].set(jnp.nan_to_num(p_e, nan=0.0, posinf=10.0, neginf=-10.0))
+        return state.replace(pipeline_state=ps.replace(target=target), obs=obs)
+
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
         cfg = self._config
         sys = self.sys

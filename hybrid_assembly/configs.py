@@ -1,0 +1,116 @@
+"""Frozen-dataclass configs: JSON round trips and dotted-path overrides.
+
+Every run writes its resolved config as JSON (:func:`to_dict`); :func:`from_dict` rebuilds
+the exact dataclass (nested dataclasses and tuples included) and refuses unknown fields, and
+:func:`override` sets fields by dotted path (``"env.scene.clearance"``, ``"sac.actor_lr"``),
+which is what ``--set`` and the sweep grid use.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from typing import Any
+
+
+def to_dict(cfg: Any) -> dict:
+    """Plain-JSON dict of a (nested) dataclass config."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+def _hints(cls) -> dict:
+    return typing.get_type_hints(cls)
+
+
+def _coerce(tp, value, where: str):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if dataclasses.is_dataclass(tp) and isinstance(value, dict):
+        return from_dict(tp, value, where)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", typing.Union)):
+        if value is None:
+            return None
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(a, value, where)
+            except (TypeError, ValueError):
+                continue
+        return value
+    if origin is tuple and isinstance(value, (list, tuple)):
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, where) for v in value)
+        return tuple(_coerce(a, v, where) for a, v in zip(args, value)) if args else tuple(value)
+    if tp is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def from_dict(cls, data: dict, where: str = "config"):
+    """Rebuild dataclass ``cls`` from :func:`to_dict` output; unknown fields raise ``ValueError``."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected an object for {cls.__name__}, got {type(data).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{where}: unknown {cls.__name__} fields {unknown}")
+    hints = _hints(cls)
+    kwargs = {k: _coerce(hints[k], v, f"{where}.{k}") for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def field_paths(cfg: Any, prefix: str = "") -> dict[str, Any]:
+    """Every field of a nested dataclass by dotted path -> value."""
+    out = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        out[prefix + f.name] = v
+        if dataclasses.is_dataclass(v):
+            out.update(field_paths(v, prefix + f.name + "."))
+    return out
+
+
+def resolve_path(cfg: Any, key: str) -> str:
+    """The full dotted path for ``key``: itself, or the unique field whose path ends with it."""
+    paths = field_paths(cfg)
+    if key in paths:
+        return key
+    matches = [p for p in paths if p == key or p.endswith("." + key)]
+    if len(matches) != 1:
+        hint = f"; did you mean one of {matches}?" if matches else ""
+        raise ValueError(f"unknown config field {key!r}{hint}")
+    return matches[0]
+
+
+def override(cfg: Any, overrides: dict[str, Any] | None) -> Any:
+    """``cfg`` with each ``{dotted.path: value}`` set; values are coerced to the field's type."""
+    for key, value in (overrides or {}).items():
+        path = resolve_path(cfg, key).split(".")
+
+        def _set(obj, parts):
+            hints = _hints(type(obj))
+            if len(parts) == 1:
+                new = _coerce(hints[parts[0]], value, key)
+                if dataclasses.is_dataclass(getattr(obj, parts[0])) and not dataclasses.is_dataclass(new):
+                    raise ValueError(f"{key} is a group of fields; set one of its fields instead")
+                return dataclasses.replace(obj, **{parts[0]: new})
+            return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:])})
+
+        cfg = _set(cfg, path)
+    return cfg
+
+
+def parse_assignments(items: typing.Iterable[str]) -> dict[str, Any]:
+    """``["a.b=1", "c=\\"x\\""]`` -> ``{"a.b": 1, "c": "x"}`` (values JSON, else strings)."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"expected FIELD=VALUE (JSON value), got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out

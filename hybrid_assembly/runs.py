@@ -1,0 +1,347 @@
+"""Training runs on disk: the epoch loop, logging, orbax checkpoints and exact resume.
+
+A run directory holds::
+
+    config.json        the resolved TrainConfig (+ command, git SHA, versions)
+    skill/             the skill policy the run uses (trained at start unless given)
+    checkpoints/N/     orbax CheckpointManager steps (N = epochs done): the whole TrainState
+                       (actor, critics, targets, temperature, optimiser states, observation
+                       normaliser, replay buffer, env states, RNG keys, counters) + JSON meta
+    metrics.csv        one row per epoch and seed: progress, losses, training episodes, evaluations
+    tb/                TensorBoard event files (tensorboardX)
+    curves.png         evaluation success and return against env steps and wall-clock
+    final.json         summary written when the run completes
+
+:func:`start` begins a run, :func:`resume` continues the latest checkpoint of one; a run
+killed at any point and resumed continues exactly as the uninterrupted run would (bit for
+bit on the CPU: the state, including every RNG key, is restored and the same compiled
+program continues).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import math
+import pathlib
+import time
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+from hybrid_assembly import bench, configs, skill, train
+
+RUN_FORMAT = "hybrid-assembly-run"
+RUN_VERSION = 1
+
+_TRAINERS: dict[str, train.Trainer] = {}
+
+
+class RunError(RuntimeError):
+    """A run directory cannot be started or resumed (the message says why)."""
+
+
+@dataclasses.dataclass
+class RunResult:
+    """What a finished (or stopped) call of :func:`start` / :func:`resume` leaves."""
+
+    run_dir: pathlib.Path
+    history: list[dict]
+    epochs_done: int
+    finished: bool
+    wall_s: float
+    first_target_wall_s: float | None
+    first_target_env_steps: int | None
+    state: train.TrainState | None = None
+
+
+def _skill_digest(pol: skill.SkillPolicy | None) -> str:
+    if pol is None:
+        return "none"
+    from flax import serialization
+
+    return hashlib.sha256(serialization.to_bytes(pol.params)).hexdigest()[:16]
+
+
+def get_trainer(cfg: train.TrainConfig, pol, reference) -> train.Trainer:
+    """The jitted trainer for this config and trajectory level (cached in-process)."""
+    key = json.dumps(configs.to_dict(cfg), sort_keys=True) + _skill_digest(pol) + str(
+        None if reference is None else hashlib.sha256(np.asarray(reference).tobytes()).hexdigest())
+    if key not in _TRAINERS:
+        _TRAINERS[key] = train.make_trainer(cfg, train.build_env(cfg, pol, reference))
+    return _TRAINERS[key]
+
+
+# ----------------------------------------------------------------------------- checkpoints
+
+
+def _manager(run_dir: pathlib.Path, keep: int):
+    import orbax.checkpoint as ocp
+
+    opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
+    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=opts, item_names=("state", "meta"))
+
+
+def _leaves(ts) -> dict:
+    """The state's leaves by index; zero-size leaves (empty MJX fields) are rebuilt, not stored."""
+    return {f"{i:05d}": x for i, x in enumerate(jax.tree_util.tree_leaves(ts)) if x.size}
+
+
+def _signature(tree) -> list:
+    return [[list(x.shape), str(x.dtype)] for x in jax.tree_util.tree_leaves(tree)]
+
+
+def save_checkpoint(mngr, epoch: int, ts, meta: dict) -> None:
+    import orbax.checkpoint as ocp
+
+    meta = {**meta, "signature": _signature(ts)}
+    mngr.save(epoch, args=ocp.args.Composite(state=ocp.args.StandardSave(_leaves(ts)), meta=ocp.args.JsonSave(meta)))
+    mngr.wait_until_finished()
+
+
+def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
+    import orbax.checkpoint as ocp
+
+    meta = mngr.restore(epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    abstract = jax.eval_shape(trainer.init)
+    if meta.get("signature") != _signature(abstract):
+        raise RunError("the checkpoint's state does not have this config's shapes (num_envs, num_seeds, networks, "
+                       "replay_capacity or action space differ); it cannot be resumed with this config")
+    treedef = jax.tree_util.tree_structure(abstract)
+    flat = jax.tree_util.tree_leaves(abstract)
+    shard = jax.tree_util.tree_leaves(trainer.shardings)
+    target = {f"{i:05d}": jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s)
+              for i, (a, s) in enumerate(zip(flat, shard)) if a.size}
+    leaves = mngr.restore(epoch, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
+    full = [leaves[f"{i:05d}"] if a.size else jax.device_put(np.zeros(a.shape, a.dtype), s)
+            for i, (a, s) in enumerate(zip(flat, shard))]
+    ts = jax.tree_util.tree_unflatten(treedef, full)
+    return ts, meta
+
+
+# ----------------------------------------------------------------------------- logging
+
+
+def _fmt(v: float, spec: str = ".2f") -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def _rows(epoch: int, wall: float, sps: float, m: dict, ev: dict | None, cfg: train.TrainConfig) -> list[dict]:
+    m = jax.tree.map(np.asarray, m)
+    rows = []
+    for i in range(cfg.num_seeds):
+        eps = float(m["episodes"][i])
+        row = {"epoch": epoch, "seed": cfg.seed + i, "env_steps": int(m["env_steps"][i]), "wall_s": round(wall, 3),
+               "env_steps_per_s": round(sps, 1), "grad_steps": int(m["grad_steps"][i]), "train_episodes": int(eps),
+               "train_return": float(m["return_sum"][i] / eps) if eps else float("nan"),
+               "train_success": float(m["successes"][i] / eps) if eps else float("nan"),
+               "train_force_violation": float(m["force_violations"][i] / eps) if eps else float("nan")}
+        for k in ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q1"):
+            row[k] = float(m[k][i])
+        for k in train.EVAL_KEYS:
+            row["eval_" + k] = float(np.asarray(ev[k])[i]) if ev is not None else float("nan")
+        rows.append(row)
+    return rows
+
+
+def write_csv(path: pathlib.Path, history: list[dict]) -> None:
+    if not history:
+        return
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(history[0]))
+        w.writeheader()
+        for r in history:
+            w.writerow(r)
+    tmp.replace(path)
+
+
+def plot_curves(path: pathlib.Path, history: list[dict], title: str) -> None:
+    """Evaluation success and return against env steps and wall-clock, one line per seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in history if not math.isnan(r["eval_success"])]
+    if not rows:
+        return
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharey="row")
+    for seed in sorted({r["seed"] for r in rows}):
+        rs = [r for r in rows if r["seed"] == seed]
+        for col, xk in enumerate(("env_steps", "wall_s")):
+            x = [r[xk] for r in rs]
+            axes[0, col].plot(x, [r["eval_success"] for r in rs], marker=".", label=f"seed {seed}")
+            axes[1, col].plot(x, [r["eval_return"] for r in rs], marker=".")
+    for col, xl in enumerate(("env steps (per seed)", "wall-clock [s]")):
+        axes[1, col].set_xlabel(xl)
+    axes[0, 0].set_ylabel("evaluation success rate"); axes[1, 0].set_ylabel("evaluation return")
+    axes[0, 0].legend(fontsize=8)
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- loop
+
+
+def _read_config(run_dir: pathlib.Path) -> tuple[train.TrainConfig, dict]:
+    f = run_dir / "config.json"
+    if not f.exists():
+        raise RunError(f"{run_dir} is not a training run (no config.json); start one with hybrid-assembly train --out "
+                       f"{run_dir}")
+    meta = json.loads(f.read_text())
+    if meta.get("format") != RUN_FORMAT:
+        raise RunError(f"{f} is not a hybrid-assembly training run config")
+    if meta.get("version") != RUN_VERSION:
+        raise RunError(f"{f} has run format version {meta.get('version')}; this code reads version {RUN_VERSION}")
+    return configs.from_dict(train.TrainConfig, meta["config"], str(f)), meta
+
+
+def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None,
+          command: dict | None = None) -> RunResult:
+    """Begin a run in ``out`` (which must not hold one) and train; see :func:`resume`."""
+    out = pathlib.Path(out)
+    if (out / "config.json").exists():
+        raise RunError(f"{out} already holds a run; continue it with hybrid-assembly train --resume {out}, or choose "
+                       f"another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    info = bench.environment_info()
+    (out / "config.json").write_text(json.dumps({"format": RUN_FORMAT, "version": RUN_VERSION,
+                                                 "config": configs.to_dict(cfg), "command": command or {},
+                                                 "environment": info}, indent=1))
+    return _run(cfg, out, log, max_epochs, resume=False)
+
+
+def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None) -> RunResult:
+    """Continue the latest checkpoint of ``run_dir`` until the run's ``total_steps``.
+
+    Raises :class:`RunError` when the run is finished, has no checkpoint yet, or its
+    checkpoint does not match its config.
+    """
+    run_dir = pathlib.Path(run_dir)
+    cfg, _ = _read_config(run_dir)
+    return _run(cfg, run_dir, log, max_epochs, resume=True)
+
+
+def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume: bool) -> RunResult:
+    t0 = time.perf_counter()
+    mngr = _manager(run_dir, cfg.keep_checkpoints)
+    latest = mngr.latest_step()
+    if resume:
+        if latest is None:
+            raise RunError(f"{run_dir} has no checkpoint yet (it stopped before its first one); start it again with "
+                           f"hybrid-assembly train --out {run_dir} after removing the folder")
+        if latest >= cfg.num_epochs:
+            raise RunError(f"{run_dir} is finished ({latest}/{cfg.num_epochs} epochs, {cfg.total_steps} env steps per "
+                           f"seed); nothing to resume. Export it with hybrid-assembly export {run_dir}")
+    pol, reference = train.trajectory_level(cfg, run_dir, log)
+    if pol is not None and not (run_dir / "skill" / "skill.msgpack").exists():
+        skill.save(pol, run_dir / "skill")
+    trainer = get_trainer(cfg, pol, reference)
+    ndev = len(trainer.mesh.devices.ravel())
+    log(f"run {run_dir}: {cfg.framework} + SAC, {cfg.env.action_space}, {cfg.num_seeds} seed(s) x {cfg.num_envs} envs "
+        f"on {ndev} {jax.devices()[0].platform} device(s), {cfg.num_epochs} epochs of {cfg.steps_per_epoch_env} env "
+        f"steps per seed")
+    if resume:
+        ts, meta = restore_checkpoint(mngr, latest, trainer)
+        if meta.get("config") != configs.to_dict(cfg):
+            a, b = _flat(meta.get("config", {})), _flat(configs.to_dict(cfg))
+            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            raise RunError(f"{run_dir}: the checkpoint was written by a different config (fields differ: {diff})")
+        history, start_epoch = meta["history"], int(meta["epoch"])
+        wall_offset, first = float(meta["wall_s"]), meta.get("first_target")
+        log(f"resuming from epoch {start_epoch} ({history[-1]['env_steps'] if history else 0} env steps per seed)")
+    else:
+        ts = trainer.init()
+        history, start_epoch, wall_offset, first = [], 0, 0.0, None
+    from tensorboardX import SummaryWriter
+
+    writer = SummaryWriter(str(run_dir / "tb"))
+    end = cfg.num_epochs if max_epochs is None else min(cfg.num_epochs, start_epoch + max_epochs)
+    epoch = start_epoch
+    try:
+        for epoch in range(start_epoch + 1, end + 1):
+            te = time.perf_counter()
+            ts, m = trainer.epoch(ts)
+            m = jax.device_get(m)
+            dt = time.perf_counter() - te
+            sps = cfg.steps_per_epoch_env * cfg.num_seeds / dt
+            ev = None
+            if epoch % cfg.eval_every == 0 or epoch == cfg.num_epochs:
+                ev = jax.device_get(trainer.evaluate(ts))
+            wall = wall_offset + time.perf_counter() - t0
+            rows = _rows(epoch, wall, sps, m, ev, cfg)
+            history.extend(rows)
+            if ev is not None and first is None:
+                best = max(r["eval_success"] for r in rows)
+                if best >= cfg.success_target:
+                    first = {"wall_s": wall, "env_steps": rows[0]["env_steps"], "epoch": epoch}
+            _log_epoch(log, epoch, cfg, rows, ev is not None, wall)
+            _tensorboard(writer, rows)
+            if epoch % cfg.checkpoint_every == 0 or epoch == cfg.num_epochs or epoch == end:
+                save_checkpoint(mngr, epoch, ts, {"epoch": epoch, "wall_s": wall, "history": history,
+                                                  "first_target": first, "config": configs.to_dict(cfg)})
+                write_csv(run_dir / "metrics.csv", history)
+    finally:
+        writer.close()
+    wall = wall_offset + time.perf_counter() - t0
+    finished = epoch >= cfg.num_epochs
+    write_csv(run_dir / "metrics.csv", history)
+    plot_curves(run_dir / "curves.png", history, f"{cfg.framework} + SAC, {cfg.env.action_space}")
+    if finished:
+        last = [r for r in history if r["epoch"] == cfg.num_epochs]
+        summary = {"epochs": cfg.num_epochs, "env_steps_per_seed": last[0]["env_steps"] if last else None,
+                   "wall_s": wall, "first_target": first, "success_target": cfg.success_target,
+                   "final_eval": {k: [r["eval_" + k] for r in last] for k in train.EVAL_KEYS},
+                   "final_success_mean": float(np.mean([r["eval_success"] for r in last])) if last else None}
+        (run_dir / "final.json").write_text(json.dumps(summary, indent=1))
+        log(f"done in {wall:.0f} s: final evaluation success {summary['final_success_mean']:.2f} (mean of "
+            f"{cfg.num_seeds} seed(s)); " + (f"{cfg.success_target:.0%} first reached at {first['wall_s']:.0f} s, "
+                                              f"{first['env_steps']} env steps" if first else
+                                              f"{cfg.success_target:.0%} success not reached"))
+    return RunResult(run_dir=run_dir, history=history, epochs_done=epoch, finished=finished, wall_s=wall,
+                     first_target_wall_s=first["wall_s"] if first else None,
+                     first_target_env_steps=first["env_steps"] if first else None, state=ts)
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, prefix + k + "."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def _log_epoch(log, epoch, cfg, rows, evaluated, wall):
+    mean = lambda k: float(np.nanmean([r[k] for r in rows])) if any(not math.isnan(r[k]) for r in rows) else float("nan")
+    line = (f"epoch {epoch:>4}/{cfg.num_epochs}  steps {rows[0]['env_steps']:>9,}  {rows[0]['env_steps_per_s']:>9,.0f}/s  "
+            f"train return {_fmt(mean('train_return'), '7.1f')} success {_fmt(mean('train_success'))}  "
+            f"alpha {mean('alpha'):.3f}")
+    if evaluated:
+        line += (f"  | eval success {_fmt(mean('eval_success'))} return {_fmt(mean('eval_return'), '.1f')} "
+                 f"peak {_fmt(mean('eval_peak_force'), '.1f')} N")
+    log(line + f"  [{wall:.0f} s]")
+
+
+def _tensorboard(writer, rows):
+    step = rows[0]["env_steps"]
+    for k, v in rows[0].items():
+        if k in ("epoch", "seed", "env_steps"):
+            continue
+        vals = [r[k] for r in rows if not (isinstance(r[k], float) and math.isnan(r[k]))]
+        if vals:
+            writer.add_scalar(f"mean/{k}", float(np.mean(vals)), step)
+    if len(rows) > 1:
+        for r in rows:
+            for k in ("eval_success", "eval_return", "train_return"):
+                if not math.isnan(r[k]):
+                    writer.add_scalar(f"seed{r['seed']}/{k}", r[k], step)

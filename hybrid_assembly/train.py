@@ -1,0 +1,372 @@
+"""Combined learning (paper Sec. IV-C): a trajectory framework sets ``p_l``, SAC learns the rest.
+
+One program trains ``num_seeds`` independent agents (``vmap``), each acting in ``num_envs``
+envs in lockstep; the env batch is sharded over all local devices (``jax.sharding``, one
+mesh axis ``"envs"``), learner state and replay buffer are replicated.
+
+One *training step*, per seed: the actor acts in all N envs (uniform random actions before
+``learning_starts`` env steps), the N transitions go into the on-device replay ring, finished
+envs restart from a pool of fresh resets drawn at the start of the epoch, and
+``updates_per_step`` SAC gradient steps run in a ``lax.scan``. One *epoch* is
+``steps_per_epoch`` training steps in a ``lax.scan``: one jitted, donated call. The Python
+loop outside only evaluates (deterministic policy, fixed start poses drawn from the paper's
+distribution), logs (a progress line, CSV, TensorBoard) and checkpoints (orbax).
+
+Transitions store raw observations; the running observation normaliser (:class:`RunningStats`,
+``normalize_obs``) is applied when acting and when sampling, with its current statistics.
+Terminal transitions (seated, force fail-safe, non-finite state) have ``discount = 0``; the
+500-step cut is a truncation (``discount = 1``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+import envs
+from envs.l_insertion import env as env_lib
+from hybrid_assembly import demos_io, guidance, paths, replay, sac, skill
+from hybrid_assembly.replay import Transition
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a combined-learning run (written as ``config.json``)."""
+
+    env: env_lib.LInsertionConfig = env_lib.LInsertionConfig()
+    """The L-insertion task (action space: ``env.action_space``)."""
+    framework: str = "hgcil"
+    """Trajectory framework: hgcil (ours), gcbc, bc, recorded or vanilla (no trajectory learning)."""
+    subgoal_every: int = 50
+    """n: policy steps between HGCIL sub-goals."""
+    skill: skill.SkillConfig = skill.SkillConfig(steps=5_000, eval_every=1_000)
+    """Skill-policy training when no ``skill_path`` is given (its method follows the framework)."""
+    skill_path: str | None = None
+    """A trained skill policy folder (``hybrid-assembly skill train``) instead of training one."""
+    demos: str | None = None
+    """Demonstration folder (default: the packaged ``assets/demos``)."""
+    sac: sac.SACConfig = sac.SACConfig()
+    """SAC hyperparameters."""
+    num_envs: int = 16
+    """Envs per seed, in lockstep (sharded over the local devices)."""
+    num_seeds: int = 1
+    """Independent agents trained in one program (vmap); seed i uses ``seed + i``."""
+    seed: int = 0
+    """First seed."""
+    total_steps: int = 20_000
+    """Env steps per seed (the paper: 100K per model)."""
+    steps_per_epoch: int = 25
+    """Training steps (each: N env steps + updates) per jitted epoch."""
+    updates_per_step: int = 4
+    """SAC gradient steps per training step."""
+    learning_starts: int = 2_000
+    """Env steps per seed with uniform random actions before learning starts."""
+    replay_capacity: int = 100_000
+    """Replay slots per seed."""
+    normalize_obs: bool = True
+    """Running mean/std normalisation of observations for actor and critics."""
+    eval_every: int = 4
+    """Epochs between evaluations (and the last epoch always)."""
+    eval_envs: int = 16
+    """Evaluation episodes (deterministic policy, fixed start poses)."""
+    checkpoint_every: int = 4
+    """Epochs between checkpoints (and the last epoch always)."""
+    keep_checkpoints: int = 2
+    """Checkpoints kept on disk."""
+    success_target: float = 0.9
+    """Evaluation success rate whose first crossing is reported (wall-clock to target)."""
+
+    def __post_init__(self):
+        guidance.check_framework(self.framework)
+        positive = ("subgoal_every", "num_envs", "num_seeds", "total_steps", "steps_per_epoch", "updates_per_step",
+                    "replay_capacity", "eval_every", "eval_envs", "checkpoint_every", "keep_checkpoints")
+        for f in positive:
+            if getattr(self, f) < 1:
+                raise ValueError(f"{f} must be >= 1, got {getattr(self, f)}")
+        if self.learning_starts < 0:
+            raise ValueError("learning_starts must be >= 0")
+        if self.replay_capacity < self.num_envs:
+            raise ValueError(f"replay_capacity ({self.replay_capacity}) must hold one step of {self.num_envs} envs")
+
+    @property
+    def steps_per_epoch_env(self) -> int:
+        """Env steps per seed per epoch."""
+        return self.num_envs * self.steps_per_epoch
+
+    @property
+    def num_epochs(self) -> int:
+        return -(-self.total_steps // self.steps_per_epoch_env)
+
+
+# ----------------------------------------------------------------------------- normaliser
+
+
+@struct.dataclass
+class RunningStats:
+    """Running mean and variance of observations (Chan et al. parallel update)."""
+
+    count: jax.Array
+    mean: jax.Array
+    m2: jax.Array
+
+    @classmethod
+    def create(cls, size: int) -> RunningStats:
+        return cls(count=jnp.zeros((), jnp.float32), mean=jnp.zeros(size), m2=jnp.zeros(size))
+
+    def update(self, x: jax.Array) -> RunningStats:
+        """Merge a batch ``x [B, size]``."""
+        n = jnp.asarray(x.shape[0], jnp.float32)
+        b_mean = jnp.mean(x, 0)
+        b_m2 = jnp.sum((x - b_mean) ** 2, 0)
+        total = self.count + n
+        delta = b_mean - self.mean
+        mean = self.mean + delta * n / total
+        m2 = self.m2 + b_m2 + delta**2 * self.count * n / total
+        return RunningStats(count=total, mean=mean, m2=m2)
+
+    @property
+    def std(self) -> jax.Array:
+        var = jnp.where(self.count > 1, self.m2 / jnp.maximum(self.count - 1, 1), 1.0)
+        return jnp.sqrt(jnp.maximum(var, 1e-6))
+
+
+def normalize(stats: RunningStats | None, obs: jax.Array, clip: float = 10.0) -> jax.Array:
+    """``clip((obs - mean) / std)``; identity when ``stats`` is None."""
+    if stats is None:
+        return obs
+    return jnp.clip((obs - stats.mean) / stats.std, -clip, clip)
+
+
+# ----------------------------------------------------------------------------- state
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a run needs to continue exactly (one seed; the program vmaps a leading axis)."""
+
+    sac: sac.SACState
+    buffer: replay.ReplayState
+    obs_stats: RunningStats
+    env_state: Any
+    """Batched ``brax.envs.base.State`` of the N envs."""
+    ep_return: jax.Array
+    """[N] return of the running episodes."""
+    key: jax.Array
+    env_steps: jax.Array
+    """int32 env steps taken (all N envs)."""
+    epoch: jax.Array
+    """int32 epochs done."""
+
+
+EPISODE_KEYS = ("episodes", "return_sum", "successes", "force_violations")
+EVAL_KEYS = ("return", "success", "time_to_insert", "peak_force", "max_peak_force", "force_violation", "ik_fail",
+             "jvel_limited", "episode_steps")
+
+
+def build_env(cfg: TrainConfig, policy: skill.SkillPolicy | None, reference: np.ndarray | None) -> guidance.GuidedEnv:
+    base = envs.load("l_insertion", config=cfg.env)
+    return guidance.GuidedEnv(base, cfg.framework, policy=policy, reference=reference, subgoal_every=cfg.subgoal_every)
+
+
+def _where_done(done, a, b):
+    return jax.tree.map(lambda x, y: jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y), a, b)
+
+
+class Trainer(NamedTuple):
+    """Jitted functions of a run over the ``[num_seeds, ...]`` state."""
+
+    init: Callable[[], TrainState]
+    epoch: Callable[[TrainState], tuple[TrainState, dict]]
+    evaluate: Callable[[TrainState], dict]
+    mesh: Mesh
+    shardings: Any
+    env: guidance.GuidedEnv
+
+
+def make_mesh(num_envs: int) -> Mesh:
+    """A 1-D mesh ``("envs",)`` over all local devices; ``num_envs`` must divide evenly."""
+    devices = jax.local_devices()
+    if num_envs % len(devices):
+        raise ValueError(f"num_envs={num_envs} does not split over {len(devices)} devices; use a multiple of "
+                         f"{len(devices)}")
+    return Mesh(np.asarray(devices), ("envs",))
+
+
+def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv) -> Trainer:
+    """Builds the jitted ``init``, ``epoch`` and ``evaluate`` for ``cfg`` on ``genv``."""
+    n, act_size = cfg.num_envs, genv.action_size
+    obs_size = genv.observation_size
+    scfg = cfg.sac
+    v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
+    ep_len = cfg.env.episode_length
+    stats_of = (lambda ts: ts.obs_stats) if cfg.normalize_obs else (lambda ts: None)
+
+    def init_one(key):
+        k_sac, k_env, k_run = jax.random.split(key, 3)
+        example = Transition(jnp.zeros(obs_size), jnp.zeros(act_size), jnp.zeros(()), jnp.zeros(()), jnp.zeros(obs_size))
+        env_state = v_reset(jax.random.split(k_env, n))
+        return TrainState(
+            sac=sac.init(k_sac, obs_size, act_size, scfg),
+            buffer=replay.init(cfg.replay_capacity, example),
+            obs_stats=RunningStats.create(obs_size).update(env_state.obs),
+            env_state=env_state,
+            ep_return=jnp.zeros(n),
+            key=k_run,
+            env_steps=jnp.zeros((), jnp.int32),
+            epoch=jnp.zeros((), jnp.int32),
+        )
+
+    def update_fn(sac_state, buffer, stats, key):
+        def one(s, k):
+            k1, k2 = jax.random.split(k)
+            b = replay.sample(buffer, k1, scfg.batch_size)
+            b = b.replace(obs=normalize(stats, b.obs), next_obs=normalize(stats, b.next_obs))
+            return sac.update(s, b, k2)
+
+        return jax.lax.scan(one, sac_state, jax.random.split(key, cfg.updates_per_step))
+
+    def train_step(ts: TrainState, pool):
+        key, k_act, k_rand, k_upd = jax.random.split(ts.key, 4)
+        obs = ts.env_state.obs
+        a_pol = sac.select_action(ts.sac.actor_params, normalize(stats_of(ts), obs), k_act)
+        a_rand = jax.random.uniform(k_rand, (n, act_size), minval=-1.0, maxval=1.0)
+        action = jnp.where(ts.env_steps < cfg.learning_starts, a_rand, a_pol)
+        nxt = v_step(ts.env_state, action)
+        m = nxt.metrics
+        terminal = (m["success"] > 0) | nxt.pipeline_state.stopped | (m["nan"] > 0)
+        tr = Transition(obs=obs, action=action, reward=nxt.reward, discount=1.0 - terminal.astype(jnp.float32),
+                        next_obs=nxt.obs)
+        buffer = replay.insert(ts.buffer, tr)
+        obs_stats = ts.obs_stats.update(nxt.obs) if cfg.normalize_obs else ts.obs_stats
+        done = nxt.done > 0
+        ep_ret = ts.ep_return + nxt.reward
+        ep = {"episodes": jnp.sum(done), "return_sum": jnp.sum(jnp.where(done, ep_ret, 0.0)),
+              "successes": jnp.sum(done & (m["success"] > 0)),
+              "force_violations": jnp.sum(done & (m["force_violation"] > 0))}
+        env_state = _where_done(done, pool, nxt)
+        env_steps = ts.env_steps + n
+        ts = ts.replace(buffer=buffer, obs_stats=obs_stats, env_state=env_state, ep_return=jnp.where(done, 0.0, ep_ret),
+                        key=key, env_steps=env_steps)
+        stats = stats_of(ts)
+
+        def learn(s):
+            return update_fn(s, buffer, stats, k_upd)
+
+        def skip(s):
+            shapes = jax.eval_shape(learn, s)[1]
+            return s, jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+
+        sac_state, losses = jax.lax.cond(env_steps >= cfg.learning_starts, learn, skip, ts.sac)
+        learned = (env_steps >= cfg.learning_starts).astype(jnp.float32)
+        return ts.replace(sac=sac_state), ({k: jnp.mean(v) for k, v in losses.items()}, ep, learned)
+
+    def epoch_one(ts: TrainState):
+        key, k_pool = jax.random.split(ts.key)
+        pool = v_reset(jax.random.split(k_pool, n))
+        ts = ts.replace(key=key)
+        ts, (losses, ep, learned) = jax.lax.scan(lambda c, _: train_step(c, pool), ts, None,
+                                                 length=cfg.steps_per_epoch)
+        w = jnp.maximum(jnp.sum(learned), 1.0)
+        out = {k: jnp.sum(v * learned) / w for k, v in losses.items()}
+        out.update({k: jnp.sum(v).astype(jnp.float32) for k, v in ep.items()})
+        out["env_steps"] = ts.env_steps
+        out["grad_steps"] = ts.sac.step
+        return ts.replace(epoch=ts.epoch + 1), out
+
+    eval_keys = jax.random.split(jax.random.PRNGKey(cfg.seed + 1_000_003), cfg.eval_envs)
+
+    def evaluate_one(ts: TrainState):
+        state = v_reset(eval_keys)
+        e = cfg.eval_envs
+        zeros_f, zeros_b = jnp.zeros(e), jnp.zeros(e, bool)
+        params, stats = ts.sac.actor_params, stats_of(ts)
+
+        def cond(c):
+            return (c[-1] < ep_len) & ~jnp.all(c[1])
+
+        def body(c):
+            state, done, ret, succ, fv, steps, peak, n_ik, n_v, i = c
+            a = sac.select_action(params, normalize(stats, state.obs), jax.random.PRNGKey(0), deterministic=True)
+            nxt = v_step(state, a)
+            m = nxt.metrics
+            live = ~done
+            ret = ret + jnp.where(live, nxt.reward, 0.0)
+            succ = succ | (live & (m["success"] > 0))
+            fv = fv | (live & (m["force_violation"] > 0))
+            steps = steps + live
+            peak = jnp.maximum(peak, jnp.where(live, m["peak_force"], 0.0))
+            n_ik = n_ik + jnp.where(live, m["ik_fail"], 0.0)
+            n_v = n_v + jnp.where(live, m["jvel_limited"], 0.0)
+            nxt = _where_done(done, state, nxt)
+            done = done | (nxt.done > 0)
+            return nxt, done, ret, succ, fv, steps, peak, n_ik, n_v, i + 1
+
+        c = (state, zeros_b, zeros_f, zeros_b, zeros_b, zeros_f, zeros_f, zeros_f, zeros_f, jnp.zeros((), jnp.int32))
+        _, _, ret, succ, fv, steps, peak, n_ik, n_v, _ = jax.lax.while_loop(cond, body, c)
+        t_ins = jnp.sum(jnp.where(succ, steps, 0.0)) / jnp.maximum(jnp.sum(succ), 1) * genv.dt
+        return {"return": jnp.mean(ret), "success": jnp.mean(succ), "time_to_insert": jnp.where(jnp.any(succ), t_ins, jnp.nan),
+                "peak_force": jnp.mean(peak), "max_peak_force": jnp.max(peak), "force_violation": jnp.mean(fv),
+                "ik_fail": jnp.mean(n_ik), "jvel_limited": jnp.mean(n_v), "episode_steps": jnp.mean(steps)}
+
+    mesh = make_mesh(n)
+    seed_keys = jnp.stack([jax.random.PRNGKey(cfg.seed + i) for i in range(cfg.num_seeds)])
+    abstract = jax.eval_shape(jax.vmap(init_one), seed_keys)
+    rep = NamedSharding(mesh, P())
+    env_sh = NamedSharding(mesh, P(None, "envs"))
+
+    def sharding_of(path, leaf):
+        top = path[0].name if hasattr(path[0], "name") else str(path[0])
+        return env_sh if top in ("env_state", "ep_return") and leaf.ndim >= 2 else rep
+
+    shardings = jax.tree_util.tree_map_with_path(sharding_of, abstract)
+    init = jax.jit(lambda: jax.vmap(init_one)(seed_keys), out_shardings=shardings)
+    epoch = jax.jit(jax.vmap(epoch_one), in_shardings=(shardings,), out_shardings=(shardings, rep), donate_argnums=0)
+    evaluate = jax.jit(jax.vmap(evaluate_one), in_shardings=(shardings,), out_shardings=rep)
+    return Trainer(init=init, epoch=epoch, evaluate=evaluate, mesh=mesh, shardings=shardings, env=genv)
+
+
+# ----------------------------------------------------------------------------- trajectory level
+
+
+def load_demos(cfg: TrainConfig) -> tuple[list, list]:
+    folder = pathlib.Path(cfg.demos) if cfg.demos else paths.ASSETS_DIR / "demos"
+    return skill.split_demos(demos_io.load_dir(folder))
+
+
+def reference_trajectory(train_demos, dt: float) -> np.ndarray:
+    """The recorded trajectory of ``recorded``: the first training demo at the policy rate."""
+    return np.asarray(demos_io.resample(train_demos[0], dt).pose, np.float32)
+
+
+def trajectory_level(cfg: TrainConfig, run_dir: pathlib.Path | None, log: Callable[[str], None] = print):
+    """The skill policy (trained, loaded, or reused from ``run_dir/skill``) and reference."""
+    method = guidance.SKILL_METHOD.get(cfg.framework)
+    train_demos, val_demos = load_demos(cfg)
+    reference = reference_trajectory(train_demos, cfg.env.policy_dt) if cfg.framework == "recorded" else None
+    if method is None:
+        return None, reference
+    saved = run_dir / "skill" if run_dir is not None else None
+    if saved is not None and (saved / "skill.msgpack").exists():
+        pol = skill.load(saved)
+    elif cfg.skill_path:
+        pol = skill.load(pathlib.Path(cfg.skill_path))
+    else:
+        scfg = dataclasses.replace(cfg.skill, method=method)
+        log(f"training the {method} skill policy ({scfg.steps} steps) on {len(train_demos)} demos ...")
+        pol, hist = skill.train(scfg, train_demos, val_demos, log=lambda s: None)
+        log(f"  best validation loss {hist['best_val_loss']:.3e}")
+        if saved is not None:
+            skill.save(pol, saved, hist)
+    if pol.config.method != method:
+        raise ValueError(f"framework {cfg.framework!r} needs a {method} skill policy; {cfg.skill_path} is "
+                         f"{pol.config.method}")
+    return pol, reference
