@@ -5,11 +5,17 @@ Commands (``hybrid-assembly GROUP COMMAND --help`` for the flags of each)::
     hybrid-assembly env info       model summary: joints, geoms, contact pairs, clearance, rates, spaces
     hybrid-assembly env rollout    scripted insertion rollout: success, time, peak force, plot + CSV
     hybrid-assembly bench env      steps/sec of the MJX env against batch size, and CPU MuJoCo
+    hybrid-assembly bench train    our SAC vs Brax SAC on the guided env: steps/s, updates/s, time to 90 %
     hybrid-assembly demos generate human-like demonstrations executed in MJX -> NPZ/CSV
     hybrid-assembly demos validate check demonstration files (names file, row and problem)
     hybrid-assembly demos plot     x, z, theta of a demonstration set against time (Fig. 6b style)
     hybrid-assembly skill train    train a skill policy (hgcil, gcbc or bc) on demonstrations
     hybrid-assembly skill eval     run a skill policy hierarchically from the paper's start poses
+    hybrid-assembly train          SAC under a trajectory framework (combined learning); --resume DIR
+    hybrid-assembly export         a run's checkpoint -> policy bundle for deployment
+    hybrid-assembly sweep          a grid of training runs from a JSON file, resumable, one results table
+    hybrid-assembly experiment result1   Result 1: P-9/14/19/24, CL vs vanilla RL, learning curves
+    hybrid-assembly experiment result2   Result 2: HGCIL/GCBC/BC/recorded + SAC, learning curves
     hybrid-assembly experiment result3   the paper's Result 3: HGCIL vs GCBC vs BC, tables and figures
 """
 
@@ -271,6 +277,188 @@ class ExperimentResult3:
     """Seed."""
 
 
+@dataclasses.dataclass(frozen=True)
+class Train:
+    """Train the motion/force policy with SAC under a trajectory framework (combined learning)."""
+
+    out: pathlib.Path = pathlib.Path("runs/train")
+    """Run folder (config.json, checkpoints/, metrics.csv, tb/, curves.png, bundle/)."""
+    resume: pathlib.Path | None = None
+    """Continue the run in this folder from its latest checkpoint (pass no other flags)."""
+    preset: Literal["cpu", "gpu"] = "cpu"
+    """Starting configuration: 'cpu' (16 envs, 20K steps, minutes) or 'gpu' (1024 envs, 2M steps)."""
+    framework: Literal["hgcil", "gcbc", "bc", "recorded", "vanilla"] | None = None
+    """Trajectory framework (default hgcil); vanilla = SAC tracking p_h with no trajectory learning."""
+    action_space: Literal["P-9", "P-14", "P-19", "P-24"] | None = None
+    """Action space of Table I (default P-14)."""
+    num_envs: int | None = None
+    """Envs per seed."""
+    num_seeds: int | None = None
+    """Seeds trained together (vmap)."""
+    seed: int | None = None
+    """First seed."""
+    total_steps: int | None = None
+    """Env steps per seed."""
+    skill: pathlib.Path | None = None
+    """A trained skill policy folder (default: train one at the start of the run)."""
+    export: bool = True
+    """Write RUN/bundle (the deployable policy) when the run completes."""
+    set: tuple[str, ...] = ()
+    """Any TrainConfig field as FIELD=VALUE (e.g. sac.actor_lr=1e-3 env.scene.clearance=0.0005)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Export:
+    """Export a training run's latest checkpoint as a policy bundle for deployment."""
+
+    run: pathlib.Path
+    """Run folder written by 'train'."""
+    out: pathlib.Path | None = None
+    """Bundle folder (default RUN/bundle)."""
+    seed: int | None = None
+    """Which vmapped seed (default: the best last evaluation)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """Run (or continue) a grid of training runs from a JSON sweep file; one results table at the end."""
+
+    config: pathlib.Path
+    """Sweep file: {"out": ..., "base": {FIELD: VALUE}, "grid": {FIELD: [VALUES]}} (see docs)."""
+    out: pathlib.Path | None = None
+    """Sweep folder (default: the file's "out", else runs/sweep)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentCurves:
+    """The paper's Result 1 or 2: SAC learning curves (Fig. 4) over action spaces or frameworks."""
+
+    out: pathlib.Path = pathlib.Path("runs/curves")
+    """Output folder."""
+    seeds: int = 3
+    """Seeds per variant."""
+    total_steps: int = 100_000
+    """Env steps per seed (the paper: 100K)."""
+    preset: Literal["cpu", "gpu"] = "cpu"
+    """Training preset of every variant."""
+    set: tuple[str, ...] = ()
+    """More TrainConfig overrides as FIELD=VALUE."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentResult1(ExperimentCurves):
+    """Result 1: P-9, P-14, P-19, P-24, each with CL (HGCIL+SAC) and vanilla RL; curves vs steps and wall-clock."""
+
+    out: pathlib.Path = pathlib.Path("runs/result1")
+    """Output folder."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentResult2(ExperimentCurves):
+    """Result 2: HGCIL, GCBC-relabeling, BC and recorded trajectory, each with SAC on P-14; learning curves."""
+
+    out: pathlib.Path = pathlib.Path("runs/result2")
+    """Output folder."""
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchTrain:
+    """Our SAC vs Brax's SAC trainer on the same guided env: env steps/s, updates/s, wall-clock to 90 % success."""
+
+    preset: Literal["cpu", "gpu"] = "gpu"
+    """Training preset both trainers use."""
+    budget_s: float = 240.0
+    """Wall-clock budget of our trainer [s]; Brax's gets the env steps ours reached."""
+    brax: bool = True
+    """Also run brax.training.agents.sac.train."""
+    out: pathlib.Path | None = pathlib.Path("benchmarks/results.jsonl")
+    """Results file (JSON lines); rows are appended."""
+    tag: str = ""
+    """Free-form label stored with each row."""
+    run_dir: pathlib.Path | None = None
+    """Keep our trainer's run here (checkpoints, metrics; exportable) instead of a temporary folder."""
+    set: tuple[str, ...] = ()
+    """TrainConfig overrides as FIELD=VALUE."""
+
+
+def cmd_bench_train(a: BenchTrain) -> int:
+    from hybrid_assembly import bench_train, configs, train
+
+    cfg = train.make_config(a.preset, configs.parse_assignments(a.set))
+    bench_train.run(cfg, a.budget_s, a.out, brax=a.brax, tag=a.tag, run_dir=a.run_dir)
+    return 0
+
+
+def _train_overrides(a: Train) -> dict:
+    from hybrid_assembly import configs
+
+    ov = {}
+    for flag, path in (("framework", "framework"), ("action_space", "env.action_space"), ("num_envs", "num_envs"),
+                       ("num_seeds", "num_seeds"), ("seed", "seed"), ("total_steps", "total_steps")):
+        if getattr(a, flag) is not None:
+            ov[path] = getattr(a, flag)
+    if a.skill is not None:
+        ov["skill_path"] = str(a.skill)
+    ov.update(configs.parse_assignments(a.set))
+    return ov
+
+
+def cmd_train(a: Train) -> int:
+    from hybrid_assembly import bundle, runs, train
+
+    try:
+        if a.resume is not None:
+            if _train_overrides(a) or a.preset != "cpu" or a.out != pathlib.Path("runs/train"):
+                raise SystemExit("error: --resume continues a run with its own config.json; pass no other flags")
+            res = runs.resume(a.resume)
+        else:
+            cfg = train.make_config(a.preset, _train_overrides(a))
+            res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv})
+    except runs.RunError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if res.finished and a.export:
+        bundle.export_run(res.run_dir)
+    return 0
+
+
+def cmd_export(a: Export) -> int:
+    from hybrid_assembly import bundle, runs
+
+    try:
+        bundle.export_run(a.run, a.out, a.seed)
+    except (runs.RunError, bundle.BundleError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def cmd_sweep(a: Sweep) -> int:
+    from hybrid_assembly import sweep
+
+    sweep.run(a.config, a.out)
+    return 0
+
+
+def _curves(which: str, a: ExperimentCurves) -> int:
+    from experiments import learning_curves
+    from hybrid_assembly import configs, train
+
+    base = {**train.PRESETS[a.preset], **configs.parse_assignments(a.set)}
+    cfg = learning_curves.CurvesConfig(out=a.out, seeds=a.seeds,
+                                       total_steps=a.total_steps, base=tuple(base.items()))
+    learning_curves.run(which, cfg)
+    return 0
+
+
+def cmd_experiment_result1(a: ExperimentCurves) -> int:
+    return _curves("result1", a)
+
+
+def cmd_experiment_result2(a: ExperimentCurves) -> int:
+    return _curves("result2", a)
+
+
 def cmd_demos_generate(a: DemosGenerate) -> int:
     from hybrid_assembly import demos, demos_io
 
@@ -357,28 +545,42 @@ def cmd_experiment_result3(a: ExperimentResult3) -> int:
 
 
 COMMANDS = {
+    ("train",): (Train, cmd_train),
+    ("export",): (Export, cmd_export),
+    ("sweep",): (Sweep, cmd_sweep),
     ("env", "info"): (EnvInfo, cmd_env_info),
     ("env", "rollout"): (EnvRollout, cmd_env_rollout),
     ("bench", "env"): (BenchEnv, cmd_bench_env),
+    ("bench", "train"): (BenchTrain, cmd_bench_train),
     ("demos", "generate"): (DemosGenerate, cmd_demos_generate),
     ("demos", "validate"): (DemosValidate, cmd_demos_validate),
     ("demos", "plot"): (DemosPlot, cmd_demos_plot),
     ("skill", "train"): (SkillTrain, cmd_skill_train),
     ("skill", "eval"): (SkillEval, cmd_skill_eval),
+    ("experiment", "result1"): (ExperimentResult1, cmd_experiment_result1),
+    ("experiment", "result2"): (ExperimentResult2, cmd_experiment_result2),
     ("experiment", "result3"): (ExperimentResult3, cmd_experiment_result3),
 }
 
 
 def _usage() -> str:
-    rows = [f"  hybrid-assembly {g + ' ' + c:<18} {cls.__doc__.splitlines()[0]}" for (g, c), (cls, _) in COMMANDS.items()]
+    rows = [f"  hybrid-assembly {' '.join(k):<20} {cls.__doc__.splitlines()[0]}" for k, (cls, _) in COMMANDS.items()]
     return "usage: hybrid-assembly GROUP COMMAND [--help] [FLAGS]\n\ncommands:\n" + "\n".join(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and (argv[0],) in COMMANDS:
+        cls, fn = COMMANDS[(argv[0],)]
+        args = tyro.cli(cls, args=argv[1:], prog=f"hybrid-assembly {argv[0]}")
+        try:
+            return fn(args)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     if len(argv) < 2 or argv[0] in ("-h", "--help") or (argv[0], argv[1]) not in COMMANDS:
         if argv and argv[0] not in ("-h", "--help"):
-            known = sorted({g for g, _ in COMMANDS})
+            known = sorted({k[0] for k in COMMANDS})
             if argv[0] not in known:
                 print(f"error: unknown command group {argv[0]!r} (known: {', '.join(known)})\n", file=sys.stderr)
             elif len(argv) >= 2:

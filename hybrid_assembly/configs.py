@@ -89,14 +89,14 @@ def override(cfg: Any, overrides: dict[str, Any] | None) -> Any:
     for key, value in (overrides or {}).items():
         path = resolve_path(cfg, key).split(".")
 
-        def _set(obj, parts):
+        def _set(obj, parts, key=key, value=value):
             hints = _hints(type(obj))
             if len(parts) == 1:
                 new = _coerce(hints[parts[0]], value, key)
                 if dataclasses.is_dataclass(getattr(obj, parts[0])) and not dataclasses.is_dataclass(new):
                     raise ValueError(f"{key} is a group of fields; set one of its fields instead")
                 return dataclasses.replace(obj, **{parts[0]: new})
-            return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:])})
+            return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:], key, value)})
 
         cfg = _set(cfg, path)
     return cfg

@@ -67,11 +67,17 @@ def _skill_digest(pol: skill.SkillPolicy | None) -> str:
 
 
 def get_trainer(cfg: train.TrainConfig, pol, reference) -> train.Trainer:
-    """The jitted trainer for this config and trajectory level (cached in-process)."""
-    key = json.dumps(configs.to_dict(cfg), sort_keys=True) + _skill_digest(pol) + str(
+    """The jitted trainer for this config and trajectory level, cached in-process.
+
+    Configs that differ only in the seed, where the skill policy came from, or in the
+    Python-loop settings (evaluation/checkpoint cadence) share one compiled program.
+    """
+    neutral = dataclasses.replace(cfg, seed=0, skill_path=None, demos=None, eval_every=1, checkpoint_every=1,
+                                  keep_checkpoints=1, total_steps=1, success_target=0.0)
+    key = json.dumps(configs.to_dict(neutral), sort_keys=True) + _skill_digest(pol) + str(
         None if reference is None else hashlib.sha256(np.asarray(reference).tobytes()).hexdigest())
     if key not in _TRAINERS:
-        _TRAINERS[key] = train.make_trainer(cfg, train.build_env(cfg, pol, reference))
+        _TRAINERS[key] = train.make_trainer(neutral, train.build_env(cfg, pol, reference))
     return _TRAINERS[key]
 
 
@@ -102,10 +108,17 @@ def save_checkpoint(mngr, epoch: int, ts, meta: dict) -> None:
     mngr.wait_until_finished()
 
 
+def read_meta(mngr, epoch: int) -> dict:
+    """The JSON meta of a checkpoint (epoch, wall-clock, history, config), without the state."""
+    import orbax.checkpoint as ocp
+
+    return mngr.restore(epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+
+
 def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
     import orbax.checkpoint as ocp
 
-    meta = mngr.restore(epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    meta = read_meta(mngr, epoch)
     abstract = jax.eval_shape(trainer.init)
     if meta.get("signature") != _signature(abstract):
         raise RunError("the checkpoint's state does not have this config's shapes (num_envs, num_seeds, networks, "
@@ -205,7 +218,7 @@ def _read_config(run_dir: pathlib.Path) -> tuple[train.TrainConfig, dict]:
 
 
 def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None,
-          command: dict | None = None) -> RunResult:
+          command: dict | None = None, max_wall_s: float | None = None) -> RunResult:
     """Begin a run in ``out`` (which must not hold one) and train; see :func:`resume`."""
     out = pathlib.Path(out)
     if (out / "config.json").exists():
@@ -216,7 +229,7 @@ def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] 
     (out / "config.json").write_text(json.dumps({"format": RUN_FORMAT, "version": RUN_VERSION,
                                                  "config": configs.to_dict(cfg), "command": command or {},
                                                  "environment": info}, indent=1))
-    return _run(cfg, out, log, max_epochs, resume=False)
+    return _run(cfg, out, log, max_epochs, resume=False, max_wall_s=max_wall_s)
 
 
 def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None) -> RunResult:
@@ -230,7 +243,8 @@ def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs
     return _run(cfg, run_dir, log, max_epochs, resume=True)
 
 
-def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume: bool) -> RunResult:
+def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume: bool,
+         max_wall_s: float | None = None) -> RunResult:
     t0 = time.perf_counter()
     mngr = _manager(run_dir, cfg.keep_checkpoints)
     latest = mngr.latest_step()
@@ -241,6 +255,13 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
         if latest >= cfg.num_epochs:
             raise RunError(f"{run_dir} is finished ({latest}/{cfg.num_epochs} epochs, {cfg.total_steps} env steps per "
                            f"seed); nothing to resume. Export it with hybrid-assembly export {run_dir}")
+    if resume:
+        meta = read_meta(mngr, latest)
+        if meta.get("config") != configs.to_dict(cfg):
+            a, b = _flat(meta.get("config", {})), _flat(configs.to_dict(cfg))
+            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            raise RunError(f"{run_dir}: the checkpoint was written by a different config than config.json "
+                           f"(fields differ: {diff}); it cannot be resumed")
     pol, reference = train.trajectory_level(cfg, run_dir, log)
     if pol is not None and not (run_dir / "skill" / "skill.msgpack").exists():
         skill.save(pol, run_dir / "skill")
@@ -251,15 +272,11 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
         f"steps per seed")
     if resume:
         ts, meta = restore_checkpoint(mngr, latest, trainer)
-        if meta.get("config") != configs.to_dict(cfg):
-            a, b = _flat(meta.get("config", {})), _flat(configs.to_dict(cfg))
-            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            raise RunError(f"{run_dir}: the checkpoint was written by a different config (fields differ: {diff})")
         history, start_epoch = meta["history"], int(meta["epoch"])
         wall_offset, first = float(meta["wall_s"]), meta.get("first_target")
         log(f"resuming from epoch {start_epoch} ({history[-1]['env_steps'] if history else 0} env steps per seed)")
     else:
-        ts = trainer.init()
+        ts = trainer.init(cfg.seed)
         history, start_epoch, wall_offset, first = [], 0, 0.0, None
     from tensorboardX import SummaryWriter
 
@@ -285,10 +302,14 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
                     first = {"wall_s": wall, "env_steps": rows[0]["env_steps"], "epoch": epoch}
             _log_epoch(log, epoch, cfg, rows, ev is not None, wall)
             _tensorboard(writer, rows)
-            if epoch % cfg.checkpoint_every == 0 or epoch == cfg.num_epochs or epoch == end:
+            out_of_time = max_wall_s is not None and wall >= max_wall_s
+            if epoch % cfg.checkpoint_every == 0 or epoch == cfg.num_epochs or epoch == end or out_of_time:
                 save_checkpoint(mngr, epoch, ts, {"epoch": epoch, "wall_s": wall, "history": history,
                                                   "first_target": first, "config": configs.to_dict(cfg)})
                 write_csv(run_dir / "metrics.csv", history)
+            if out_of_time:
+                log(f"stopping: wall-clock budget of {max_wall_s:.0f} s used (resume with --resume {run_dir})")
+                break
     finally:
         writer.close()
     wall = wall_offset + time.perf_counter() - t0
@@ -334,7 +355,7 @@ def _log_epoch(log, epoch, cfg, rows, evaluated, wall):
 
 def _tensorboard(writer, rows):
     step = rows[0]["env_steps"]
-    for k, v in rows[0].items():
+    for k in rows[0]:
         if k in ("epoch", "seed", "env_steps"):
             continue
         vals = [r[k] for r in rows if not (isinstance(r[k], float) and math.isnan(r[k]))]

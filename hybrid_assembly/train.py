@@ -107,6 +107,25 @@ class TrainConfig:
         return -(-self.total_steps // self.steps_per_epoch_env)
 
 
+PRESETS: dict[str, dict[str, Any]] = {
+    "cpu": {},
+    "gpu": {"num_envs": 1024, "total_steps": 2_000_000, "steps_per_epoch": 20, "updates_per_step": 16,
+            "sac.batch_size": 512, "learning_starts": 20_480, "replay_capacity": 1_000_000, "eval_every": 5,
+            "eval_envs": 128, "checkpoint_every": 10},
+}
+"""Starting points: ``cpu`` (the defaults: a small run in minutes on a laptop) and ``gpu``
+(1024 envs per seed, 2M env steps, 16 updates of 512 per step), overridable field by field."""
+
+
+def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """A :class:`TrainConfig` from a preset and dotted-path overrides."""
+    from hybrid_assembly import configs
+
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    return configs.override(configs.override(TrainConfig(), PRESETS[preset]), overrides or {})
+
+
 # ----------------------------------------------------------------------------- normaliser
 
 
@@ -165,6 +184,8 @@ class TrainState:
     """int32 env steps taken (all N envs)."""
     epoch: jax.Array
     """int32 epochs done."""
+    eval_keys: jax.Array
+    """[eval_envs] reset keys of the evaluation episodes (the same start poses at every evaluation)."""
 
 
 EPISODE_KEYS = ("episodes", "return_sum", "successes", "force_violations")
@@ -192,17 +213,23 @@ class Trainer(NamedTuple):
     env: guidance.GuidedEnv
 
 
-def make_mesh(num_envs: int) -> Mesh:
-    """A 1-D mesh ``("envs",)`` over all local devices; ``num_envs`` must divide evenly."""
+def make_mesh(num_envs: int, num_devices: int | None = None) -> Mesh:
+    """A 1-D mesh ``("envs",)`` over the first ``num_devices`` local devices (default all);
+    ``num_envs`` must split evenly over them."""
     devices = jax.local_devices()
+    if num_devices is not None:
+        if not 1 <= num_devices <= len(devices):
+            raise ValueError(f"num_devices={num_devices}, but {len(devices)} local devices exist")
+        devices = devices[:num_devices]
     if num_envs % len(devices):
         raise ValueError(f"num_envs={num_envs} does not split over {len(devices)} devices; use a multiple of "
                          f"{len(devices)}")
     return Mesh(np.asarray(devices), ("envs",))
 
 
-def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv) -> Trainer:
-    """Builds the jitted ``init``, ``epoch`` and ``evaluate`` for ``cfg`` on ``genv``."""
+def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | None = None) -> Trainer:
+    """Builds the jitted ``init``, ``epoch`` and ``evaluate`` for ``cfg`` on ``genv``, the env
+    batch sharded over ``num_devices`` local devices (default: all)."""
     n, act_size = cfg.num_envs, genv.action_size
     obs_size = genv.observation_size
     scfg = cfg.sac
@@ -210,7 +237,8 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv) -> Trainer:
     ep_len = cfg.env.episode_length
     stats_of = (lambda ts: ts.obs_stats) if cfg.normalize_obs else (lambda ts: None)
 
-    def init_one(key):
+    def init_one(seed):
+        key = jax.random.PRNGKey(seed)
         k_sac, k_env, k_run = jax.random.split(key, 3)
         example = Transition(jnp.zeros(obs_size), jnp.zeros(act_size), jnp.zeros(()), jnp.zeros(()), jnp.zeros(obs_size))
         env_state = v_reset(jax.random.split(k_env, n))
@@ -223,6 +251,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv) -> Trainer:
             key=k_run,
             env_steps=jnp.zeros((), jnp.int32),
             epoch=jnp.zeros((), jnp.int32),
+            eval_keys=jax.random.split(jax.random.PRNGKey(seed + 1_000_003), cfg.eval_envs),
         )
 
     def update_fn(sac_state, buffer, stats, key):
@@ -282,10 +311,8 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv) -> Trainer:
         out["grad_steps"] = ts.sac.step
         return ts.replace(epoch=ts.epoch + 1), out
 
-    eval_keys = jax.random.split(jax.random.PRNGKey(cfg.seed + 1_000_003), cfg.eval_envs)
-
     def evaluate_one(ts: TrainState):
-        state = v_reset(eval_keys)
+        state = v_reset(ts.eval_keys)
         e = cfg.eval_envs
         zeros_f, zeros_b = jnp.zeros(e), jnp.zeros(e, bool)
         params, stats = ts.sac.actor_params, stats_of(ts)
@@ -317,9 +344,9 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv) -> Trainer:
                 "peak_force": jnp.mean(peak), "max_peak_force": jnp.max(peak), "force_violation": jnp.mean(fv),
                 "ik_fail": jnp.mean(n_ik), "jvel_limited": jnp.mean(n_v), "episode_steps": jnp.mean(steps)}
 
-    mesh = make_mesh(n)
-    seed_keys = jnp.stack([jax.random.PRNGKey(cfg.seed + i) for i in range(cfg.num_seeds)])
-    abstract = jax.eval_shape(jax.vmap(init_one), seed_keys)
+    mesh = make_mesh(n, num_devices)
+    seeds = jnp.arange(cfg.seed, cfg.seed + cfg.num_seeds, dtype=jnp.int32)
+    abstract = jax.eval_shape(jax.vmap(init_one), seeds)
     rep = NamedSharding(mesh, P())
     env_sh = NamedSharding(mesh, P(None, "envs"))
 
@@ -328,7 +355,15 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv) -> Trainer:
         return env_sh if top in ("env_state", "ep_return") and leaf.ndim >= 2 else rep
 
     shardings = jax.tree_util.tree_map_with_path(sharding_of, abstract)
-    init = jax.jit(lambda: jax.vmap(init_one)(seed_keys), out_shardings=shardings)
+    init_seeds = jax.jit(jax.vmap(init_one), out_shardings=shardings)
+    first = cfg.seed
+
+    def init(first_seed: int | None = None):
+        """The initial state of seeds ``first_seed ..`` (default ``cfg.seed``): the compiled
+        program does not depend on the seed, so runs that differ only in it share it."""
+        s0 = first if first_seed is None else first_seed
+        return init_seeds(jnp.arange(s0, s0 + cfg.num_seeds, dtype=jnp.int32))
+
     epoch = jax.jit(jax.vmap(epoch_one), in_shardings=(shardings,), out_shardings=(shardings, rep), donate_argnums=0)
     evaluate = jax.jit(jax.vmap(evaluate_one), in_shardings=(shardings,), out_shardings=rep)
     return Trainer(init=init, epoch=epoch, evaluate=evaluate, mesh=mesh, shardings=shardings, env=genv)

@@ -11,6 +11,7 @@ PKGS=(
   mujoco-mjx==3.17.0 trimesh glfw pyopengl websockets
   brax==0.14.2 ml-collections jaxopt tensorboardX
   tyro docstring-parser typeguard shtab pillow
+  matplotlib contourpy cycler fonttools kiwisolver pyparsing python-dateutil
 )
 pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 \
   --platform manylinux2014_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux_2_28_x86_64 \

@@ -420,7 +420,8 @@ class LInsertion(brax_base.Env):
             "peak_force": peak, "pos_error": pos_err, "rot_error": rot_err, "nan": nan,
         }
         # Same dtypes (and no weak types) as reset's, so a jitted step never retraces.
-        metrics = {k: jnp.asarray(metrics[k], jnp.float32) for k in METRIC_KEYS}
+        # Keys that wrappers added (Brax's EvalWrapper adds "reward") pass through unchanged.
+        metrics = {**state.metrics, **{k: jnp.asarray(metrics[k], jnp.float32) for k in METRIC_KEYS}}
         obs = self._obs(ps, meas)
         return state.replace(pipeline_state=ps, obs=obs, reward=jnp.asarray(r, jnp.float32),
                              done=done.astype(jnp.float32), metrics=metrics)

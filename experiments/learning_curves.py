@@ -1,0 +1,145 @@
+"""The paper's Results 1 and 2: SAC learning curves under combined learning (Fig. 4).
+
+* Result 1: action spaces P-9, P-14, P-19, P-24, each with CL (HGCIL + SAC) and with vanilla
+  RL (SAC tracking ``p_h`` with no trajectory learning).
+* Result 2: the trajectory frameworks with SAC on P-14: HGCIL, GCBC-relabeling, BC and a
+  recorded trajectory.
+
+Each is a sweep (:mod:`hybrid_assembly.sweep`, so an interrupted experiment resumes) with
+``seeds`` vmapped seeds per variant. Outputs: ``curves.png`` (evaluation return and success
+against env steps and against wall-clock, smoothed with an exponential moving average as in
+Fig. 4, mean over seeds with the seed range shaded), ``curves.csv`` (every evaluation of every
+seed, raw and smoothed), ``final.csv`` (success rate at the end per variant) and the sweep's
+``results.csv`` / ``summary.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import pathlib
+from collections.abc import Callable
+
+import numpy as np
+
+from hybrid_assembly import sweep
+
+
+@dataclasses.dataclass(frozen=True)
+class CurvesConfig:
+    """Settings shared by Results 1 and 2."""
+
+    out: pathlib.Path = pathlib.Path("runs/result1")
+    """Output folder."""
+    seeds: int = 3
+    """Seeds per variant (vmapped in one program)."""
+    total_steps: int = 100_000
+    """Env steps per seed (the paper's budget)."""
+    base: tuple[tuple[str, object], ...] = ()
+    """More TrainConfig overrides as (dotted path, value) pairs."""
+    ema: float = 0.6
+    """Smoothing factor of the exponential moving average (weight of the previous value)."""
+
+
+GRIDS = {
+    "result1": {"env.action_space": ["P-9", "P-14", "P-19", "P-24"], "framework": ["hgcil", "vanilla"]},
+    "result2": {"framework": ["hgcil", "gcbc", "bc", "recorded"]},
+}
+
+
+def ema(x: np.ndarray, a: float) -> np.ndarray:
+    """``y_t = a y_{t-1} + (1 - a) x_t`` with ``y_0 = x_0`` (NaNs carry the last value)."""
+    out, prev = np.empty(len(x)), None
+    for i, v in enumerate(x):
+        if math.isnan(v):
+            out[i] = np.nan if prev is None else prev
+            continue
+        prev = v if prev is None else a * prev + (1 - a) * v
+        out[i] = prev
+    return out
+
+
+def run(which: str, cfg: CurvesConfig, log: Callable[[str], None] = print) -> pathlib.Path:
+    if which not in GRIDS:
+        raise ValueError(f"unknown experiment {which!r}; choose one of {sorted(GRIDS)}")
+    out = pathlib.Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = {"total_steps": cfg.total_steps, **dict(cfg.base)}
+    if which == "result2":
+        base.setdefault("env.action_space", "P-14")
+    spec = {"base": base, "grid": {**GRIDS[which], "seed": list(range(cfg.seeds))}}
+    spec_file = out / "sweep_spec.json"
+    spec_file.write_text(json.dumps(spec, indent=1))
+    sweep.run(spec_file, out, log)
+    variants = sweep.expand(spec)
+    curves = write_curves(out, variants, cfg.ema)
+    plot_curves(out / "curves.png", curves, which)
+    finals = [{"variant": v, "seeds": len(rs), "final_success_mean": float(np.mean([r[-1]["eval_success"] for r in rs])),
+               "final_success_per_seed": " ".join(f"{r[-1]['eval_success']:.2f}" for r in rs),
+               "final_return_mean": float(np.mean([r[-1]["eval_return"] for r in rs]))}
+              for v, rs in curves.items()]
+    with open(out / "final.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(finals[0]))
+        w.writeheader(); w.writerows(finals)
+    for r in finals:
+        log(f"  {r['variant']:<36} final success {r['final_success_mean']:.2f} (seeds {r['final_success_per_seed']}), "
+            f"return {r['final_return_mean']:.1f}")
+    log(f"wrote {out / 'curves.png'}, curves.csv and final.csv")
+    return out
+
+
+def _label(v: sweep.Variant) -> str:
+    return " ".join(str(x) for x in v.overrides.values()) or "base"
+
+
+def write_curves(out: pathlib.Path, variants, a: float) -> dict[str, list[list[dict]]]:
+    """Per variant, per seed: the evaluation rows of its run with EMA columns added."""
+    curves: dict[str, list[list[dict]]] = {}
+    rows_out = []
+    for v in variants:
+        with open(out / v.name / "metrics.csv") as f:
+            hist = [r for r in csv.DictReader(f) if r["eval_success"] not in ("", "nan")]
+        for i in range(v.config.num_seeds):
+            rs = [{k: (float(x) if k not in ("seed",) else int(x)) for k, x in r.items()} for r in hist
+                  if int(r["seed"]) == v.config.seed + i]
+            succ, ret = ema(np.array([r["eval_success"] for r in rs]), a), ema(np.array([r["eval_return"] for r in rs]), a)
+            for r, s, q in zip(rs, succ, ret):
+                r["eval_success_ema"], r["eval_return_ema"] = float(s), float(q)
+                rows_out.append({"variant": _label(v), "seed": r["seed"], "env_steps": int(r["env_steps"]),
+                                 "wall_s": r["wall_s"], "eval_success": r["eval_success"], "eval_return": r["eval_return"],
+                                 "eval_success_ema": r["eval_success_ema"], "eval_return_ema": r["eval_return_ema"]})
+            curves.setdefault(_label(v), []).append(rs)
+    with open(out / "curves.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows_out[0]))
+        w.writeheader(); w.writerows(rows_out)
+    return curves
+
+
+def plot_curves(path: pathlib.Path, curves: dict, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharey="row")
+    for j, (label, seeds) in enumerate(curves.items()):
+        color = f"C{j % 10}"
+        for col, xk in enumerate(("env_steps", "wall_s")):
+            for row, yk in enumerate(("eval_return_ema", "eval_success_ema")):
+                n = min(len(s) for s in seeds)
+                x = np.mean([[r[xk] for r in s[:n]] for s in seeds], 0)
+                y = np.array([[r[yk] for r in s[:n]] for s in seeds])
+                ax = axes[row, col]
+                ax.plot(x, y.mean(0), color=color, label=label if (row, col) == (0, 0) else None)
+                ax.fill_between(x, y.min(0), y.max(0), color=color, alpha=0.15)
+    axes[0, 0].set_ylabel("evaluation return (EMA)"); axes[1, 0].set_ylabel("evaluation success (EMA)")
+    axes[1, 0].set_xlabel("env steps per seed"); axes[1, 1].set_xlabel("wall-clock [s]")
+    axes[0, 0].legend(fontsize=8)
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{title}: SAC learning curves (mean of seeds, range shaded)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

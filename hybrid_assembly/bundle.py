@@ -1,0 +1,221 @@
+"""Exported policy bundles: what a trained run hands to deployment.
+
+A bundle is a folder::
+
+    bundle.json      format + version, the env config (action space, gain ranges, controller,
+                     fail-safe, rates, scene), framework, sub-goal period, network shapes,
+                     observation normalisation, the reference trajectory (``recorded``), the
+                     SHA-256 of policy.msgpack, and provenance (run, seed, command, evaluation)
+    policy.msgpack   actor parameters, skill parameters and normaliser statistics (flax msgpack)
+
+:func:`load` rebuilds the networks from the JSON alone (no training code, no optimiser, no
+replay), verifies the digest and every array shape before returning, and never half-loads:
+a corrupt, partial or mismatched bundle raises :class:`BundleError` saying what is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import pathlib
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization, struct
+
+from hybrid_assembly import configs
+from hybrid_assembly.sac import Actor
+from hybrid_assembly.skill import Normalizer, SkillConfig, SkillMLP, SkillPolicy
+
+FORMAT = "hybrid-assembly-bundle"
+VERSION = 1
+
+
+class BundleError(ValueError):
+    """A bundle cannot be loaded or does not fit (the message says what differs)."""
+
+
+@struct.dataclass
+class Bundle:
+    """A loaded policy: everything deployment needs, as pytrees plus static metadata."""
+
+    actor_params: Any
+    obs_mean: jax.Array
+    obs_std: jax.Array
+    skill: SkillPolicy | None
+    reference: jax.Array | None
+    meta: dict = struct.field(pytree_node=False)
+
+    @property
+    def env_config(self):
+        from envs.l_insertion import env as env_lib
+
+        return configs.from_dict(env_lib.LInsertionConfig, self.meta["env"], "bundle.json:env")
+
+    @property
+    def framework(self) -> str:
+        return self.meta["framework"]
+
+    @property
+    def subgoal_every(self) -> int:
+        return int(self.meta["subgoal_every"])
+
+    def normalize(self, obs: jax.Array) -> jax.Array:
+        if not self.meta["normalize_obs"]:
+            return obs
+        return jnp.clip((obs - self.obs_mean) / self.obs_std, -10.0, 10.0)
+
+    def act(self, obs: jax.Array) -> jax.Array:
+        """The deterministic SAC action ``tanh(mean)`` for (normalised inside) observation(s)."""
+        actor = Actor(hidden=tuple(self.meta["actor_hidden"]), action_size=int(self.meta["action_size"]))
+        mean, _ = actor.apply(self.actor_params, self.normalize(obs))
+        return jnp.tanh(mean)
+
+
+def _digest(b: bytes) -> str:
+    return hashlib.sha256(b).hexdigest()
+
+
+def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, actor_params, actor_hidden,
+          action_size: int, obs_mean, obs_std, normalize_obs: bool, skill_policy: SkillPolicy | None,
+          reference: np.ndarray | None, provenance: dict) -> pathlib.Path:
+    """Write a bundle folder (see module doc); returns it."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    blob_tree = {"actor": jax.device_get(actor_params), "obs_mean": np.asarray(obs_mean), "obs_std": np.asarray(obs_std)}
+    if skill_policy is not None:
+        blob_tree["skill"] = {"params": jax.device_get(skill_policy.params), "mean": np.asarray(skill_policy.norm.mean),
+                              "std": np.asarray(skill_policy.norm.std)}
+    blob = serialization.to_bytes(blob_tree)
+    meta = {
+        "format": FORMAT, "version": VERSION,
+        "env": configs.to_dict(env_config), "action_space": env_config.action_space,
+        "policy_dt": env_config.policy_dt, "control_dt": env_config.control_dt,
+        "framework": framework, "subgoal_every": int(subgoal_every),
+        "actor_hidden": list(actor_hidden), "action_size": int(action_size), "obs_size": int(np.shape(obs_mean)[0]),
+        "normalize_obs": bool(normalize_obs),
+        "skill": None if skill_policy is None else dataclasses.asdict(skill_policy.config),
+        "reference": None if reference is None else np.asarray(reference).tolist(),
+        "policy_sha256": _digest(blob), "provenance": provenance,
+    }
+    # Write the blob first and the JSON last, each atomically: a bundle with a JSON is complete.
+    tmp = out / "policy.msgpack.tmp"
+    tmp.write_bytes(blob)
+    tmp.replace(out / "policy.msgpack")
+    tmpj = out / "bundle.json.tmp"
+    tmpj.write_text(json.dumps(meta, indent=1))
+    tmpj.replace(out / "bundle.json")
+    return out
+
+
+def read_meta(path: pathlib.Path) -> dict:
+    """``bundle.json`` of a bundle folder, checked for format and version."""
+    path = pathlib.Path(path)
+    f = path / "bundle.json"
+    if not f.exists():
+        raise BundleError(f"{path} is not a policy bundle (no bundle.json); make one with hybrid-assembly export RUN_DIR")
+    try:
+        meta = json.loads(f.read_text())
+    except json.JSONDecodeError as e:
+        raise BundleError(f"{f} is not valid JSON ({e}); the bundle is corrupt") from None
+    if meta.get("format") != FORMAT:
+        raise BundleError(f"{f}: format {meta.get('format')!r} is not {FORMAT!r}")
+    if meta.get("version") != VERSION:
+        raise BundleError(f"{f}: bundle format version {meta.get('version')} differs from this code's {VERSION}")
+    missing = [k for k in ("env", "framework", "subgoal_every", "actor_hidden", "action_size", "obs_size",
+                           "normalize_obs", "policy_sha256") if k not in meta]
+    if missing:
+        raise BundleError(f"{f}: missing fields {missing}; the bundle is partial")
+    return meta
+
+
+def load(path: pathlib.Path) -> Bundle:
+    """Load and verify a bundle folder (digest, shapes, configs); raises :class:`BundleError`."""
+    path = pathlib.Path(path)
+    meta = read_meta(path)
+    blob_file = path / "policy.msgpack"
+    if not blob_file.exists():
+        raise BundleError(f"{path}: policy.msgpack is missing; the bundle is partial")
+    blob = blob_file.read_bytes()
+    if _digest(blob) != meta["policy_sha256"]:
+        raise BundleError(f"{blob_file}: SHA-256 does not match bundle.json (corrupt or replaced file)")
+    a, o = int(meta["action_size"]), int(meta["obs_size"])
+    actor = Actor(hidden=tuple(meta["actor_hidden"]), action_size=a)
+    template: dict = {"actor": actor.init(jax.random.PRNGKey(0), jnp.zeros(o)), "obs_mean": np.zeros(o, np.float32),
+                      "obs_std": np.ones(o, np.float32)}
+    scfg = None
+    if meta.get("skill") is not None:
+        try:
+            scfg = configs.from_dict(SkillConfig, meta["skill"], "bundle.json:skill")
+        except (TypeError, ValueError) as e:
+            raise BundleError(str(e)) from None
+        net = SkillMLP(scfg.hidden, scfg.dropout)
+        template["skill"] = {"params": net.init(jax.random.PRNGKey(0), jnp.zeros((1, scfg.input_size)))["params"],
+                             "mean": np.zeros(scfg.input_size, np.float32), "std": np.ones(scfg.input_size, np.float32)}
+    try:
+        raw = serialization.msgpack_restore(blob)
+        tree = serialization.from_state_dict(template, raw)
+    except Exception as e:  # noqa: BLE001  (msgpack and flax raise many types)
+        raise BundleError(f"{blob_file}: cannot be read as this bundle's parameters ({e})") from None
+    for (kp, want), got in zip(jax.tree_util.tree_leaves_with_path(template), jax.tree_util.tree_leaves(tree)):
+        if np.shape(want) != np.shape(got):
+            raise BundleError(f"{blob_file}: {jax.tree_util.keystr(kp)} has shape {np.shape(got)}, bundle.json implies "
+                              f"{np.shape(want)}")
+    pol = None
+    if scfg is not None:
+        s = tree["skill"]
+        pol = SkillPolicy(params=s["params"], norm=Normalizer(jnp.asarray(s["mean"]), jnp.asarray(s["std"])), config=scfg)
+    ref = None if meta.get("reference") is None else jnp.asarray(meta["reference"], jnp.float32)
+    b = Bundle(actor_params=tree["actor"], obs_mean=jnp.asarray(tree["obs_mean"]), obs_std=jnp.asarray(tree["obs_std"]),
+               skill=pol, reference=ref, meta=meta)
+    try:
+        b.env_config  # noqa: B018  (validates the env config now, not at first use)
+    except (TypeError, ValueError) as e:
+        raise BundleError(f"{path}: env config: {e}") from None
+    return b
+
+
+def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int | None = None,
+               log=print) -> pathlib.Path:
+    """Export the latest checkpoint of a training run as a bundle (default ``RUN_DIR/bundle``).
+
+    ``seed`` picks one of the run's vmapped seeds; by default the one with the best last
+    evaluation (success, then return).
+    """
+    from hybrid_assembly import runs, train
+
+    run_dir = pathlib.Path(run_dir)
+    cfg, run_meta = runs._read_config(run_dir)
+    mngr = runs._manager(run_dir, cfg.keep_checkpoints)
+    latest = mngr.latest_step()
+    if latest is None:
+        raise BundleError(f"{run_dir} has no checkpoint to export yet")
+    pol, reference = train.trajectory_level(cfg, run_dir, log)
+    trainer = runs.get_trainer(cfg, pol, reference)
+    ts, meta = runs.restore_checkpoint(mngr, latest, trainer)
+    evals = [r for r in meta["history"] if r["epoch"] == max(r["epoch"] for r in meta["history"]
+                                                              if not np.isnan(r["eval_success"]))] if meta["history"] else []
+    seeds = [cfg.seed + i for i in range(cfg.num_seeds)]
+    if seed is None:
+        best = max(evals, key=lambda r: (r["eval_success"], r["eval_return"])) if evals else {"seed": seeds[0]}
+        seed = int(best["seed"])
+    if seed not in seeds:
+        raise BundleError(f"seed {seed} is not in this run (seeds {seeds})")
+    i = seeds.index(seed)
+    pick = lambda x: jax.device_get(x)[i]
+    ev = next((r for r in evals if r["seed"] == seed), None)
+    out = pathlib.Path(out) if out else run_dir / "bundle"
+    write(out, env_config=cfg.env, framework=cfg.framework, subgoal_every=cfg.subgoal_every,
+          actor_params=jax.tree.map(pick, ts.sac.actor_params), actor_hidden=cfg.sac.hidden,
+          action_size=ts.sac.action_size, obs_mean=pick(ts.obs_stats.mean),
+          obs_std=pick(jax.vmap(lambda s: s.std)(ts.obs_stats)), normalize_obs=cfg.normalize_obs, skill_policy=pol,
+          reference=reference,
+          provenance={"run_dir": str(run_dir), "epoch": int(latest), "seed": seed,
+                      "env_steps": int(pick(ts.env_steps)), "train_command": run_meta.get("command", {}),
+                      "train_config": configs.to_dict(cfg), "environment": run_meta.get("environment", {}),
+                      "last_eval": ev})
+    log(f"exported seed {seed} of {run_dir} (epoch {latest}) to {out}")
+    return out
