@@ -6,7 +6,7 @@
 #   3. optionally experiment result1 / result2 (EXPERIMENTS="result1 result2").
 # Run through the device tool from the repo root with .whl/ carried:
 #   HYBRID_ASSEMBLY_GIT_SHA=<sha> bash benchmarks/gpu_train_session.sh
-# Knobs: BUDGET (s, ours), BENCH_TIMEOUT, SKIP_BENCH, SET="field=value ..." (train overrides),
+# Knobs: BUDGET (s, ours), BENCH_TIMEOUT, SKIP_BENCH, NO_BRAX=1, RUN=name, SET="field=value ..." (train overrides),
 #        EXPERIMENTS, EXP_STEPS, EXP_SEEDS, EXP_TIMEOUT, EXP_SET.
 # Checkpoints stay on the device (the replay buffer is large); metrics, curves, TensorBoard
 # files, final.json, the bundle and results.jsonl come back under $OUT.
@@ -26,11 +26,11 @@ copy_run() {  # everything of a run but its checkpoints
 if [ -z "${SKIP_BENCH:-}" ]; then
   echo "== bench train (ours, then Brax SAC)"
   timeout ${BENCH_TIMEOUT:-480} python -m hybrid_assembly.cli bench train --preset gpu --budget-s ${BUDGET:-150} \
-    --run-dir "$RUNS/gpu_p14" --out "$OUT/results.jsonl" --tag "${TAG:-gpu-preset}" ${SET:+--set $SET}
+    --run-dir "$RUNS/${RUN:-gpu_p14}" --out "$OUT/results.jsonl" --tag "${TAG:-gpu-preset}" ${NO_BRAX:+--no-brax} ${SET:+--set $SET}
   echo "bench exit $?"
   echo "== export"
-  python -m hybrid_assembly.cli export "$RUNS/gpu_p14" --out "$OUT/bundle_gpu_p14" 2>&1 | grep -v -i warp
-  copy_run "$RUNS/gpu_p14" run_gpu_p14
+  python -m hybrid_assembly.cli export "$RUNS/${RUN:-gpu_p14}" --out "$OUT/bundle_${RUN:-gpu_p14}" 2>&1 | grep -v -i warp
+  copy_run "$RUNS/${RUN:-gpu_p14}" "run_${RUN:-gpu_p14}"
 fi
 for e in ${EXPERIMENTS:-}; do
   echo "== experiment $e"

@@ -81,7 +81,8 @@ def _digest(b: bytes) -> str:
 
 def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, actor_params, actor_hidden,
           action_size: int, obs_mean, obs_std, normalize_obs: bool, skill_policy: SkillPolicy | None,
-          reference: np.ndarray | None, provenance: dict) -> pathlib.Path:
+          reference: np.ndarray | None, provenance: dict, lead: float = 1.0,
+          model_sha256: str | None = None) -> pathlib.Path:
     """Write a bundle folder (see module doc); returns it."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -94,7 +95,7 @@ def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, 
         "format": FORMAT, "version": VERSION,
         "env": configs.to_dict(env_config), "action_space": env_config.action_space,
         "policy_dt": env_config.policy_dt, "control_dt": env_config.control_dt,
-        "framework": framework, "subgoal_every": int(subgoal_every),
+        "framework": framework, "subgoal_every": int(subgoal_every), "lead": float(lead), "model_sha256": model_sha256,
         "actor_hidden": list(actor_hidden), "action_size": int(action_size), "obs_size": int(np.shape(obs_mean)[0]),
         "normalize_obs": bool(normalize_obs),
         "skill": None if skill_policy is None else dataclasses.asdict(skill_policy.config),
@@ -185,7 +186,7 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     ``seed`` picks one of the run's vmapped seeds; by default the one with the best last
     evaluation (success, then return).
     """
-    from hybrid_assembly import runs, train
+    from hybrid_assembly import deploy, runs, train
 
     run_dir = pathlib.Path(run_dir)
     cfg, run_meta = runs._read_config(run_dir)
@@ -212,7 +213,7 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
           actor_params=jax.tree.map(pick, ts.sac.actor_params), actor_hidden=cfg.sac.hidden,
           action_size=ts.sac.action_size, obs_mean=pick(ts.obs_stats.mean),
           obs_std=pick(jax.vmap(lambda s: s.std)(ts.obs_stats)), normalize_obs=cfg.normalize_obs, skill_policy=pol,
-          reference=reference,
+          reference=reference, lead=trainer.env.lead, model_sha256=deploy.model_digest(cfg.env.scene),
           provenance={"run_dir": str(run_dir), "epoch": int(latest), "seed": seed,
                       "env_steps": int(pick(ts.env_steps)), "train_command": run_meta.get("command", {}),
                       "train_config": configs.to_dict(cfg), "environment": run_meta.get("environment", {}),

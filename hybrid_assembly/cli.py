@@ -14,6 +14,9 @@ Commands (``hybrid-assembly GROUP COMMAND --help`` for the flags of each)::
     hybrid-assembly train          SAC under a trajectory framework (combined learning); --resume DIR
     hybrid-assembly export         a run's checkpoint -> policy bundle for deployment
     hybrid-assembly sweep          a grid of training runs from a JSON file, resumable, one results table
+    hybrid-assembly deploy run     replay a bundle on the UR3e (CPU MuJoCo or ur-rtde): logs, summary, Fig. 8
+    hybrid-assembly deploy eval    sim-to-sim: the same starts in MJX and the CPU wrapper, one table
+    hybrid-assembly deploy plot    Fig. 8 from saved episode logs, side by side
     hybrid-assembly experiment result1   Result 1: P-9/14/19/24, CL vs vanilla RL, learning curves
     hybrid-assembly experiment result2   Result 2: HGCIL/GCBC/BC/recorded + SAC, learning curves
     hybrid-assembly experiment result3   the paper's Result 3: HGCIL vs GCBC vs BC, tables and figures
@@ -285,8 +288,8 @@ class Train:
     """Run folder (config.json, checkpoints/, metrics.csv, tb/, curves.png, bundle/)."""
     resume: pathlib.Path | None = None
     """Continue the run in this folder from its latest checkpoint (pass no other flags)."""
-    preset: Literal["cpu", "gpu"] = "cpu"
-    """Starting configuration: 'cpu' (16 envs, 20K steps, minutes) or 'gpu' (1024 envs, 2M steps)."""
+    preset: Literal["tiny", "cpu", "gpu"] = "cpu"
+    """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 20K steps, minutes) or 'gpu' (1024 envs, 2M steps)."""
     framework: Literal["hgcil", "gcbc", "bc", "recorded", "vanilla"] | None = None
     """Trajectory framework (default hgcil); vanilla = SAC tracking p_h with no trajectory learning."""
     action_space: Literal["P-9", "P-14", "P-19", "P-24"] | None = None
@@ -311,7 +314,7 @@ class Train:
 class Export:
     """Export a training run's latest checkpoint as a policy bundle for deployment."""
 
-    run: pathlib.Path
+    run: tyro.conf.Positional[pathlib.Path]
     """Run folder written by 'train'."""
     out: pathlib.Path | None = None
     """Bundle folder (default RUN/bundle)."""
@@ -323,7 +326,7 @@ class Export:
 class Sweep:
     """Run (or continue) a grid of training runs from a JSON sweep file; one results table at the end."""
 
-    config: pathlib.Path
+    config: tyro.conf.Positional[pathlib.Path]
     """Sweep file: {"out": ..., "base": {FIELD: VALUE}, "grid": {FIELD: [VALUES]}} (see docs)."""
     out: pathlib.Path | None = None
     """Sweep folder (default: the file's "out", else runs/sweep)."""
@@ -339,7 +342,7 @@ class ExperimentCurves:
     """Seeds per variant."""
     total_steps: int = 100_000
     """Env steps per seed (the paper: 100K)."""
-    preset: Literal["cpu", "gpu"] = "cpu"
+    preset: Literal["tiny", "cpu", "gpu"] = "cpu"
     """Training preset of every variant."""
     set: tuple[str, ...] = ()
     """More TrainConfig overrides as FIELD=VALUE."""
@@ -365,7 +368,7 @@ class ExperimentResult2(ExperimentCurves):
 class BenchTrain:
     """Our SAC vs Brax's SAC trainer on the same guided env: env steps/s, updates/s, wall-clock to 90 % success."""
 
-    preset: Literal["cpu", "gpu"] = "gpu"
+    preset: Literal["tiny", "cpu", "gpu"] = "gpu"
     """Training preset both trainers use."""
     budget_s: float = 240.0
     """Wall-clock budget of our trainer [s]; Brax's gets the env steps ours reached."""
@@ -386,6 +389,142 @@ def cmd_bench_train(a: BenchTrain) -> int:
 
     cfg = train.make_config(a.preset, configs.parse_assignments(a.set))
     bench_train.run(cfg, a.budget_s, a.out, brax=a.brax, tag=a.tag, run_dir=a.run_dir)
+    return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class DeployRun:
+    """Replay an exported bundle on the UR3e (native MuJoCo on the CPU, or ur-rtde) at 500 Hz / 20 Hz."""
+
+    bundle: pathlib.Path = ASSETS_DIR / "bundles" / "hgcil_sac_p14"
+    """Bundle folder (hybrid-assembly export); default: the shipped GPU-trained bundle."""
+    episodes: int = 1
+    """Episodes, each from a start pose of the paper's distribution."""
+    seed: int = 0
+    """Seed of the start poses."""
+    robot: Literal["mujoco", "ur-rtde"] = "mujoco"
+    """Simulated UR3e (native MuJoCo) or the real arm through ur-rtde (never run on hardware yet)."""
+    host: str = "192.168.1.10"
+    """Robot IP for ur-rtde."""
+    max_steps: int | None = None
+    """Policy steps per episode (default: the bundle's episode length)."""
+    video: pathlib.Path | None = None
+    """Write the first episode as a video (.gif, or .mp4 with the [video] extra); simulated robot only."""
+    compare: pathlib.Path | None = None
+    """A second bundle (e.g. the initial policy) run from the same start for the Fig. 8 side-by-side."""
+    out: pathlib.Path = pathlib.Path("runs/deploy")
+    """Folder for episode_*.npz logs, summary.json and fig8.png."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DeployEval:
+    """Sim-to-sim check: the same start poses in the MJX env and the CPU wrapper, one table."""
+
+    bundle: pathlib.Path = ASSETS_DIR / "bundles" / "hgcil_sac_p14"
+    """Bundle folder."""
+    episodes: int = 10
+    """Episodes (start poses)."""
+    seed: int = 0
+    """Seed of the start poses."""
+    out: pathlib.Path = pathlib.Path("runs/deploy_eval")
+    """Folder for sim_to_sim.csv and summary.json."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DeployPlot:
+    """Fig. 8 (p_e, f, tau, K_p^p, K_p^f against time) from saved episode logs, side by side."""
+
+    logs: tuple[pathlib.Path, ...]
+    """One or more episode_*.npz files written by 'deploy run'."""
+    labels: tuple[str, ...] = ()
+    """Column titles (default: the file names)."""
+    out: pathlib.Path = pathlib.Path("runs/deploy/fig8.png")
+    """Figure path."""
+
+
+def cmd_deploy_run(a: DeployRun) -> int:
+    import numpy as np
+
+    from hybrid_assembly import bundle, deploy
+
+    try:
+        b = bundle.load(a.bundle)
+        robot = None
+        if a.robot == "ur-rtde":
+            robot = deploy.URRtdeRobot(a.host)
+        dep = deploy.Deployer(b, robot)
+    except (bundle.BundleError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if a.video is not None and a.robot != "mujoco":
+        print("error: --video needs the simulated robot", file=sys.stderr)
+        return 2
+    env_cfg = b.env_config
+    starts = deploy.sample_start_poses(env_cfg, a.episodes, a.seed)
+    a.out.mkdir(parents=True, exist_ok=True)
+    summaries = []
+    first_log = None
+    print(f"deploying {a.bundle} ({b.framework} + SAC, {env_cfg.action_space}) on {a.robot}: {a.episodes} episode(s)")
+    for i, p0 in enumerate(starts):
+        q0 = dep.env.solve_ik_cpu(p0)
+        video = deploy.VideoRecorder(dep.env.mj_model, a.video) if (a.video is not None and i == 0) else None
+        t0 = time.perf_counter()
+        log = dep.run_episode(q0, a.max_steps, video=video)
+        log.save(a.out / f"episode_{i:03d}.npz")
+        s = {**log.summary, "episode": i, "start_pose": [float(v) for v in p0], "wall_s": time.perf_counter() - t0}
+        summaries.append(s)
+        first_log = first_log or log
+        t_ins = f"{s['time_to_insert_s']:.2f} s" if s["time_to_insert_s"] else "-"
+        print(f"  episode {i}: {s['outcome']:<14} time to insert {t_ins:>7}  peak force {s['peak_force_n']:.1f} N  "
+              f"peak torque {s['peak_torque_nm']:.2f} N m  ({s['wall_s']:.1f} s wall)")
+        if video is not None:
+            print(f"  wrote {video.write()}")
+    cols = [("policy", first_log)]
+    if a.compare is not None:
+        other = deploy.Deployer(bundle.load(a.compare), None)
+        cols = [("compared", other.run_episode(dep.env.solve_ik_cpu(starts[0]), a.max_steps)), ("policy", first_log)]
+    deploy.plot_policy(a.out / "fig8.png", cols)
+    rate = float(np.mean([s["success"] for s in summaries]))
+    (a.out / "summary.json").write_text(json.dumps({"bundle": str(a.bundle), "robot": a.robot, "success_rate": rate,
+                                                    "episodes": summaries}, indent=1))
+    print(f"success {rate:.0%}; wrote {a.out}/episode_*.npz, summary.json and fig8.png")
+    return 0
+
+
+def cmd_deploy_eval(a: DeployEval) -> int:
+    import csv
+
+    from hybrid_assembly import bundle, deploy
+
+    try:
+        b = bundle.load(a.bundle)
+    except bundle.BundleError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    rows, summary = deploy.sim_to_sim(b, a.episodes, a.seed)
+    a.out.mkdir(parents=True, exist_ok=True)
+    with open(a.out / "sim_to_sim.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader(); w.writerows(rows)
+    (a.out / "summary.json").write_text(json.dumps({"bundle": str(a.bundle), **summary}, indent=1))
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)
+    print(f"\n| simulator | success | time to insert [s] | peak force [N] |\n|---|---|---|---|")
+    for name, key in (("MJX (training)", "mjx"), ("MuJoCo CPU (deploy wrapper)", "cpu_mujoco")):
+        r = summary[key]
+        print(f"| {name} | {r['success_rate']:.0%} | {fmt(r['time_to_insert_s'], '.2f')} | {fmt(r['peak_force_n'], '.1f')} |")
+    print(f"\nwrote {a.out / 'sim_to_sim.csv'} and summary.json ({a.episodes} episodes, same start poses)")
+    return 0
+
+
+def cmd_deploy_plot(a: DeployPlot) -> int:
+    from hybrid_assembly import deploy
+
+    labels = list(a.labels) or [p.stem for p in a.logs]
+    if len(labels) != len(a.logs):
+        raise ValueError("give one label per log")
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    deploy.plot_policy(a.out, [(lab, deploy.EpisodeLog.load(p)) for lab, p in zip(labels, a.logs)])
+    print(f"wrote {a.out}")
     return 0
 
 
@@ -557,6 +696,9 @@ COMMANDS = {
     ("demos", "plot"): (DemosPlot, cmd_demos_plot),
     ("skill", "train"): (SkillTrain, cmd_skill_train),
     ("skill", "eval"): (SkillEval, cmd_skill_eval),
+    ("deploy", "run"): (DeployRun, cmd_deploy_run),
+    ("deploy", "eval"): (DeployEval, cmd_deploy_eval),
+    ("deploy", "plot"): (DeployPlot, cmd_deploy_plot),
     ("experiment", "result1"): (ExperimentResult1, cmd_experiment_result1),
     ("experiment", "result2"): (ExperimentResult2, cmd_experiment_result2),
     ("experiment", "result3"): (ExperimentResult3, cmd_experiment_result3),

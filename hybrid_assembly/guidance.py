@@ -55,10 +55,12 @@ class GuidedEnv(brax_base.Env):
       subgoal_every: ``n``, steps between HGCIL sub-goals.
       lead_pd: PD exponent whose controller lag the next-pose targets of gcbc/bc are led against
         (:func:`hybrid_assembly.hierarchy.lead_factor`).
+      lead: The lead factor itself (overrides ``lead_pd``; bundles store it).
     """
 
     def __init__(self, env: env_lib.LInsertion, framework: str = "hgcil", policy: skill.SkillPolicy | None = None,
-                 reference: np.ndarray | None = None, subgoal_every: int = 50, lead_pd: float = 1.0):
+                 reference: np.ndarray | None = None, subgoal_every: int = 50, lead_pd: float = 1.0,
+                 lead: float | None = None):
         check_framework(framework)
         need = SKILL_METHOD.get(framework)
         if need is not None:
@@ -76,7 +78,9 @@ class GuidedEnv(brax_base.Env):
         self._policy = policy
         self._reference = None if reference is None else jnp.asarray(reference, jnp.float32)
         self._n = int(subgoal_every)
-        self._lead = float(hierarchy.lead_factor(env, 1.0, lead_pd)) if framework in ("gcbc", "bc") else 1.0
+        if lead is None:
+            lead = float(hierarchy.lead_factor(env, 1.0, lead_pd)) if framework in ("gcbc", "bc") else 1.0
+        self._lead = float(lead)
         self._p_h = jnp.zeros(6)
 
     # Brax Env API ---------------------------------------------------------------
@@ -108,20 +112,16 @@ class GuidedEnv(brax_base.Env):
     def sys(self):
         return self._env.sys
 
+    @property
+    def lead(self) -> float:
+        return self._lead
+
     def target(self, state: brax_base.State) -> jax.Array:
         """The target ``p_l`` the framework sets for this (unbatched) state."""
         ps = state.pipeline_state
         p = env_lib.measure_state(self._env, state).p
-        fw = self._framework
-        if fw == "vanilla":
-            return self._p_h
-        if fw == "recorded":
-            idx = jnp.minimum(ps.step + 1, self._reference.shape[0] - 1)
-            return self._reference[idx]
-        new = self._policy(p, self._p_h)
-        if fw == "hgcil":
-            return jnp.where(ps.step % self._n == 0, new, ps.target)
-        return p + self._lead * (new - p)
+        return next_target(self._framework, self._policy, self._reference, self._n, self._lead, ps.step, p, ps.target)
+
 
     def reset(self, rng: jax.Array) -> brax_base.State:
         state = self._env.reset(rng)
@@ -130,3 +130,18 @@ class GuidedEnv(brax_base.Env):
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
         nxt = self._env.step(state, action)
         return self._env.retarget(nxt, self.target(nxt))
+
+
+def next_target(framework: str, policy, reference, subgoal_every: int, lead: float, step, p, current, p_h=None):
+    """The framework's target ``p_l`` after ``step`` policy steps at measured pose ``p``
+    (``current``: the target held so far). Training (:class:`GuidedEnv`) and the CPU
+    deployment wrapper both call this."""
+    p_h = jnp.zeros(6) if p_h is None else p_h
+    if framework == "vanilla":
+        return p_h
+    if framework == "recorded":
+        return reference[jnp.minimum(step + 1, reference.shape[0] - 1)]
+    new = policy(p, p_h)
+    if framework == "hgcil":
+        return jnp.where(step % subgoal_every == 0, new, current)
+    return p + lead * (new - p)

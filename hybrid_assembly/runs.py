@@ -61,9 +61,10 @@ class RunResult:
 def _skill_digest(pol: skill.SkillPolicy | None) -> str:
     if pol is None:
         return "none"
-    from flax import serialization
-
-    return hashlib.sha256(serialization.to_bytes(pol.params)).hexdigest()[:16]
+    h = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves((pol.params, pol.norm)):
+        h.update(np.ascontiguousarray(np.asarray(leaf, np.float32)).tobytes())
+    return h.hexdigest()[:16]
 
 
 def get_trainer(cfg: train.TrainConfig, pol, reference) -> train.Trainer:
@@ -228,7 +229,7 @@ def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] 
     info = bench.environment_info()
     (out / "config.json").write_text(json.dumps({"format": RUN_FORMAT, "version": RUN_VERSION,
                                                  "config": configs.to_dict(cfg), "command": command or {},
-                                                 "environment": info}, indent=1))
+                                                 "environment": info}, indent=1, default=str))
     return _run(cfg, out, log, max_epochs, resume=False, max_wall_s=max_wall_s)
 
 

@@ -10,7 +10,8 @@ A sweep file is JSON::
 
 Every grid point becomes a run directory ``out/<name>``; grid points that differ only in a
 contiguous run of ``seed`` values are one program with ``num_seeds`` vmapped seeds (seed
-``s + i`` in a vmapped run is exactly the run with ``seed = s + i`` alone). A finished run
+``s + i`` in a vmapped run is the run with ``seed = s + i`` alone, up to float rounding of
+the batched matrix products). A finished run
 (``final.json``) is skipped, an interrupted one resumes from its checkpoint, so re-running
 the same command after a crash continues where it stopped. At the end: ``results.csv``
 (one row per seed) and ``summary.png`` (final evaluation success and return per variant).

@@ -108,13 +108,19 @@ class TrainConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
+    "tiny": {"num_envs": 4, "total_steps": 48, "steps_per_epoch": 4, "updates_per_step": 2, "learning_starts": 16,
+             "eval_envs": 2, "sac.hidden": (32, 32), "sac.batch_size": 32, "replay_capacity": 1000, "eval_every": 1,
+             "checkpoint_every": 1, "skill.steps": 200, "skill.eval_every": 100, "env.episode_length": 12,
+             "env.scene.collisions": False},
     "cpu": {},
     "gpu": {"num_envs": 1024, "total_steps": 2_000_000, "steps_per_epoch": 20, "updates_per_step": 16,
             "sac.batch_size": 512, "learning_starts": 20_480, "replay_capacity": 1_000_000, "eval_every": 5,
             "eval_envs": 128, "checkpoint_every": 10},
 }
-"""Starting points: ``cpu`` (the defaults: a small run in minutes on a laptop) and ``gpu``
-(1024 envs per seed, 2M env steps, 16 updates of 512 per step), overridable field by field."""
+"""Starting points, overridable field by field: ``tiny`` (a smoke test of the whole pipeline:
+4 envs, 48 steps, small networks, contacts off so MJX compiles fast; learns nothing), ``cpu``
+(the defaults: a small run in minutes on a laptop) and ``gpu`` (1024 envs per seed, 2M env
+steps, 16 updates of 512 per step)."""
 
 
 def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None) -> TrainConfig:

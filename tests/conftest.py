@@ -30,3 +30,13 @@ def scripted_runs(env):
 
     key = jax.random.PRNGKey(0)
     return {"insertion": scripted.run(env, key, kind="insertion"), "straight": scripted.run(env, key, kind="straight")}
+
+
+@pytest.fixture(scope="session")
+def full_run(tmp_path_factory):
+    """One tiny combined-learning run (preset 'tiny'), trained once: (parent folder, RunResult)."""
+    from hybrid_assembly import runs, train
+
+    d = tmp_path_factory.mktemp("runs")
+    res = runs.start(train.make_config("tiny"), d / "full", log=lambda s: None)
+    return d, res

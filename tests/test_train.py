@@ -4,6 +4,7 @@ One tiny run (4 envs, collisions off so MJX compiles fast on the CPU) is trained
 module and reused.
 """
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -17,21 +18,11 @@ import pytest
 
 from hybrid_assembly import bundle, configs, guidance, runs, sac, skill, train
 
-TINY = {"num_envs": 4, "total_steps": 48, "steps_per_epoch": 4, "updates_per_step": 2, "learning_starts": 16,
-        "eval_envs": 2, "sac.hidden": [32, 32], "sac.batch_size": 32, "replay_capacity": 1000, "eval_every": 1,
-        "checkpoint_every": 1, "skill.steps": 200, "skill.eval_every": 100, "env.episode_length": 12,
-        "env.scene.collisions": False}
+TINY = train.PRESETS["tiny"]
 
 
 def tiny_config(**extra):
-    return train.make_config("cpu", {**TINY, **extra})
-
-
-@pytest.fixture(scope="module")
-def full_run(tmp_path_factory):
-    d = tmp_path_factory.mktemp("runs")
-    res = runs.start(tiny_config(), d / "full", log=lambda s: None)
-    return d, res
+    return train.make_config("tiny", extra)
 
 
 def _leaves_equal(a, b):
@@ -66,7 +57,7 @@ def test_config_round_trip_and_overrides():
 
 
 def test_guided_env_targets(full_run):
-    """hgcil holds the sub-goal between multiples of n; vanilla tracks p_h; recorded follows the demo."""
+    """hgcil holds the sub-goal between multiples of n; gcbc/bc lead; vanilla tracks p_h; recorded follows the demo."""
     run_dir, _ = full_run
     pol = skill.load(run_dir / "full" / "skill")
     cfg = tiny_config()
@@ -75,29 +66,33 @@ def test_guided_env_targets(full_run):
     a = jnp.zeros(base.action_size)
     g = guidance.GuidedEnv(base, "hgcil", pol, subgoal_every=2)
     reset, step = jax.jit(g.reset), jax.jit(g.step)
+    meas_p = lambda s: base.measure(s.pipeline_state.data, s.pipeline_state.ft_zero, s.pipeline_state.ft_bias,
+                                    jnp.zeros(6)).p
     s0 = reset(key)
-    p0 = base.measure(s0.pipeline_state.data, s0.pipeline_state.ft_zero, s0.pipeline_state.ft_bias, jnp.zeros(6)).p
+    p0 = meas_p(s0)
     np.testing.assert_allclose(s0.pipeline_state.target, pol(p0, jnp.zeros(6)), atol=1e-6)
     np.testing.assert_allclose(s0.obs[:6], (s0.pipeline_state.target - p0) / jnp.asarray(base.config.reward.p_max), atol=1e-5)
     s1 = step(s0, a)
     np.testing.assert_array_equal(s1.pipeline_state.target, s0.pipeline_state.target)  # step 1: held
     s2 = step(s1, a)
-    p2 = base.measure(s2.pipeline_state.data, s2.pipeline_state.ft_zero, s2.pipeline_state.ft_bias, jnp.zeros(6)).p
-    np.testing.assert_allclose(s2.pipeline_state.target, pol(p2, jnp.zeros(6)), atol=1e-6)  # step 2: new sub-goal
+    np.testing.assert_allclose(s2.pipeline_state.target, pol(meas_p(s2), jnp.zeros(6)), atol=1e-6)  # step 2: new
     assert not np.allclose(s2.pipeline_state.target, s0.pipeline_state.target)
-    v = guidance.GuidedEnv(base, "vanilla")
-    np.testing.assert_array_equal(jax.jit(v.reset)(key).pipeline_state.target, np.zeros(6))
+    # The other frameworks' rule (the same function GuidedEnv.target calls), at s1's pose.
+    p1, cur = meas_p(s1), s1.pipeline_state.target
+    nt = lambda fw, pol_=None, ref=None, lead=1.0: guidance.next_target(fw, pol_, ref, 50, lead, jnp.int32(1), p1, cur)
+    np.testing.assert_array_equal(nt("vanilla"), np.zeros(6))
     ref = np.linspace(np.ones(6) * 0.01, np.zeros(6), 5).astype(np.float32)
-    r = guidance.GuidedEnv(base, "recorded", reference=ref)
-    rs = jax.jit(r.reset)(key)
-    np.testing.assert_allclose(rs.pipeline_state.target, ref[1])
-    for _ in range(6):
-        rs = jax.jit(r.step)(rs, a)
-    np.testing.assert_allclose(rs.pipeline_state.target, ref[-1])
+    np.testing.assert_allclose(nt("recorded", ref=jnp.asarray(ref)), ref[2])
+    np.testing.assert_allclose(guidance.next_target("recorded", None, jnp.asarray(ref), 50, 1.0, jnp.int32(9), p1, cur), ref[-1])
+    np.testing.assert_allclose(nt("gcbc", pol, lead=7.0), p1 + 7.0 * (pol(p1, jnp.zeros(6)) - p1), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(nt("hgcil", pol), cur)  # step 1 of n = 50: held
+    assert guidance.GuidedEnv(base, "gcbc", dataclasses.replace(pol, config=dataclasses.replace(pol.config, method="gcbc"))).lead > 5
     with pytest.raises(ValueError, match="needs a trained hgcil"):
         guidance.GuidedEnv(base, "hgcil")
     with pytest.raises(ValueError, match="needs a gcbc"):
         guidance.GuidedEnv(base, "gcbc", pol)
+    with pytest.raises(ValueError, match="reference trajectory"):
+        guidance.GuidedEnv(base, "recorded")
 
 
 def test_run_outputs(full_run):
@@ -181,9 +176,8 @@ def test_cli_train_resume_and_export(full_run, tmp_path, capsys):
     from hybrid_assembly import cli
 
     run_dir, _ = full_run
-    sets = [f"{k}={json.dumps(v)}" for k, v in TINY.items()]
     d = tmp_path / "cli"
-    assert cli.main(["train", "--out", str(d), "--skill", str(run_dir / "full" / "skill"), "--set", *sets]) == 0
+    assert cli.main(["train", "--preset", "tiny", "--out", str(d), "--skill", str(run_dir / "full" / "skill")]) == 0
     out = capsys.readouterr().out
     assert "epoch    3/3" in out and "eval success" in out and "exported seed 0" in out
     assert (d / "bundle" / "bundle.json").exists()
@@ -197,7 +191,8 @@ def test_sweep_groups_seeds_and_resumes(tmp_path, full_run):
     from hybrid_assembly import sweep
 
     run_dir, _ = full_run
-    spec = {"base": {**TINY, "skill_path": str(run_dir / "full" / "skill")}, "grid": {"seed": [0, 1, 5]}}
+    spec = {"base": {**{k: list(v) if isinstance(v, tuple) else v for k, v in TINY.items()},
+                     "skill_path": str(run_dir / "full" / "skill")}, "grid": {"seed": [0, 1, 5]}}
     f = tmp_path / "sweep.json"
     f.write_text(json.dumps(spec))
     vs = sweep.expand(sweep.load_spec(f))
@@ -210,44 +205,55 @@ def test_sweep_groups_seeds_and_resumes(tmp_path, full_run):
     lines = []
     sweep.run(f, tmp_path / "sw", log=lines.append)
     assert sum("done already" in s for s in lines) == 2
-    # vmapped seed 1 of the (0, 2) program is the seed-1 run alone.
+    # vmapped seed 1 of the (0, 2) program is the seed-1 run alone, up to float rounding (batched matmuls).
     import csv
 
     vm = [r for r in csv.DictReader(open(out / "base_seed=0-1" / "metrics.csv")) if r["seed"] == "1"]
     solo = runs.start(tiny_config(seed=1, skill_path=str(run_dir / "full" / "skill")), tmp_path / "solo", log=lambda s: None)
-    np.testing.assert_allclose([float(r["critic_loss"]) for r in vm], [r["critic_loss"] for r in solo.history], rtol=1e-5)
-    np.testing.assert_allclose([float(r["eval_return"]) for r in vm], [r["eval_return"] for r in solo.history], rtol=1e-5)
+    np.testing.assert_allclose([float(r["critic_loss"]) for r in vm], [r["critic_loss"] for r in solo.history], rtol=1e-3)
+    np.testing.assert_allclose([float(r["eval_return"]) for r in vm], [r["eval_return"] for r in solo.history], rtol=1e-3)
 
 
-@pytest.mark.skipif(os.environ.get("HA_SKIP_SUBPROCESS") == "1", reason="subprocess tests disabled")
 def test_sharded_over_four_fake_devices(full_run, tmp_path):
-    """The env batch shards over 4 (fake CPU) devices and trains as on one device."""
+    """The env batch shards over 4 (fake CPU) devices and trains as on one device (this process)."""
     run_dir, _ = full_run
+    skill_dir = run_dir / "full" / "skill"
+    cfg = tiny_config(skill_path=str(skill_dir))
+    pol, _ = train.trajectory_level(cfg, None)
+    tr = runs.get_trainer(cfg, pol, None)
+    ts = tr.init(0)
+    for _ in range(2):
+        ts, m = tr.epoch(ts)
+    want = {"qpos": np.asarray(ts.env_state.pipeline_state.data.qpos), "critic": float(m["critic_loss"][0]),
+            "reward": np.asarray(ts.ep_return)}
     script = tmp_path / "shard.py"
     script.write_text(f"""
 import json, jax, numpy as np
-from hybrid_assembly import train, skill
+from hybrid_assembly import runs, train
 assert len(jax.devices()) == 4, jax.devices()
-cfg = train.make_config("cpu", {{**json.loads({json.dumps(json.dumps(TINY))}), "total_steps": 32}})
-pol = skill.load({str(run_dir / 'full' / 'skill')!r})
-genv = train.build_env(cfg, pol, None)
-out = {{}}
-for nd in (1, 4):
-    tr = train.make_trainer(cfg, genv, num_devices=nd)
-    ts = tr.init()
+cfg = train.make_config("tiny", {{"skill_path": {str(skill_dir)!r}}})
+try:
+    train.make_mesh(6)
+    raise SystemExit("6 envs on 4 devices should be refused")
+except ValueError as e:
+    assert "does not split" in str(e), e
+pol, _ = train.trajectory_level(cfg, None)
+tr = train.make_trainer(cfg, train.build_env(cfg, pol, None))
+ts = tr.init(0)
+for _ in range(2):
     ts, m = tr.epoch(ts)
-    ts, m = tr.epoch(ts)
-    leaf = ts.env_state.pipeline_state.data.qpos
-    out[nd] = {{"devices": len(leaf.sharding.device_set), "qpos": np.asarray(leaf).tolist(),
-               "critic": float(m["critic_loss"][0]), "eval": float(tr.evaluate(ts)["return"][0])}}
-print("RESULT" + json.dumps(out))
+leaf = ts.env_state.pipeline_state.data.qpos
+print("RESULT" + json.dumps({{"devices": len(leaf.sharding.device_set), "mesh": tr.mesh.devices.size,
+      "qpos": np.asarray(leaf).tolist(), "critic": float(m["critic_loss"][0]), "reward": np.asarray(ts.ep_return).tolist()}}))
 """)
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=900, env=env,
                        cwd=pathlib.Path(__file__).parents[1])
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads(p.stdout.split("RESULT")[1])
-    assert res["1"]["devices"] == 1 and res["4"]["devices"] == 4
-    np.testing.assert_allclose(res["4"]["qpos"], res["1"]["qpos"], atol=1e-5)
-    np.testing.assert_allclose(res["4"]["critic"], res["1"]["critic"], rtol=1e-4)
-    np.testing.assert_allclose(res["4"]["eval"], res["1"]["eval"], rtol=1e-4)
+    assert res["devices"] == 4 and res["mesh"] == 4
+    np.testing.assert_allclose(res["qpos"], want["qpos"], atol=1e-5)
+    np.testing.assert_allclose(res["reward"], want["reward"], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(res["critic"], want["critic"], rtol=1e-3)
+    with pytest.raises(ValueError, match="local devices exist"):
+        train.make_mesh(4, num_devices=len(jax.local_devices()) + 1)

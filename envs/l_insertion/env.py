@@ -174,6 +174,20 @@ class Measurement:
     mat: jnp.ndarray  # world orientation of the part frame
 
 
+@struct.dataclass
+class TickOutput:
+    """What one controller tick decides (see :meth:`LInsertion.control_tick`)."""
+
+    ctrl: controller.ControllerState
+    q_target: jnp.ndarray  # joint target to send to the servos
+    stopped: jnp.ndarray  # force fail-safe latched
+    ik_ok: jnp.ndarray
+    jvel_limited: jnp.ndarray
+    violated: jnp.ndarray  # force limit exceeded in this tick
+    wrench: jnp.ndarray  # measured wrench (task frame)
+    p: jnp.ndarray  # measured pose (task frame)
+
+
 METRIC_KEYS = ("r_pose", "r_force", "r_gamma", "success", "force_violation", "ik_fail", "jvel_limited",
                "peak_force", "pos_error", "rot_error", "nan")
 
@@ -347,6 +361,42 @@ class LInsertion(brax_base.Env):
         ])
         return jnp.nan_to_num(obs, nan=0.0, posinf=10.0, neginf=-10.0)
 
+    def control_tick(self, d, ctrl: controller.ControllerState, q_target, stopped, gains, target, ft_zero, ft_bias,
+                     noise) -> TickOutput:
+        """One 2 ms controller tick: measure, parallel controller, one DLS IK step, fail-safe.
+
+        ``d`` is anything with MJX ``Data``'s kinematic fields (``xpos``, ``xmat [.., 3, 3]``,
+        ``site_xpos``, ``site_xmat``, ``xanchor``, ``xaxis``, ``qpos``, ``qvel``,
+        ``sensordata``): the env passes ``mjx.Data``, the CPU deployment wrapper a view of
+        native MuJoCo's ``MjData``, so training and deployment run this same function.
+        Returns the joint target to send (``q_target``) and the tick's fail-safe flags.
+        """
+        cfg = self._config
+        fs = cfg.failsafe
+        meas = self.measure(d, ft_zero, ft_bias, noise)
+        ctrl, _ = controller.control_step(cfg.controller, gains, ctrl, target, meas.p, meas.p_dot, meas.wrench,
+                                          jnp.asarray(cfg.f_goal))
+        # Pose command (task frame) -> world -> one DLS step from the measured joints.
+        tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
+        pos_c = tpos + tmat @ ctrl.p_cmd[:3]
+        mat_c = tmat @ spatial.euler_to_mat(ctrl.p_cmd[3:])
+        err = ik.pose_error_world(pos_c, mat_c, meas.pos, meas.mat)
+        dq, residual = ik.dls_step(meas.jac, err, cfg.ik_damping)
+        q_new = d.qpos + dq
+        # Fail-safe 1: IK solution.
+        ik_ok = failsafe.check_ik(q_new, residual, self._joint_range, fs.ik_tol)
+        q_new = jnp.where(ik_ok, q_new, q_target)
+        # Fail-safe 2: joint velocity.
+        q_new, v_lim = failsafe.limit_joint_velocity(q_new, q_target, jnp.asarray(fs.speed_limit), cfg.control_dt)
+        # Fail-safe 3: contact force (reactive): stop where the arm is.
+        violated = failsafe.force_exceeded(meas.wrench, fs.force_limit, fs.torque_limit)
+        newly = violated & ~stopped
+        stopped = stopped | violated
+        q_hold = jnp.where(newly, d.qpos, q_target)
+        q_new = jnp.where(stopped, q_hold, q_new)
+        return TickOutput(ctrl=ctrl, q_target=q_new, stopped=stopped, ik_ok=ik_ok, jvel_limited=v_lim,
+                          violated=violated, wrench=meas.wrench, p=meas.p)
+
     def retarget(self, state: brax_base.State, target: jax.Array) -> brax_base.State:
         """Set the tracking target ``p_l`` of one env's state and refresh the pose-error part
         of its observation (the wrench, twist and last-action parts are kept as measured)."""
@@ -363,39 +413,16 @@ class LInsertion(brax_base.Env):
         ps: LInsertionState = state.pipeline_state
         action = jnp.clip(action, -1.0, 1.0)
         gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
-        fs = cfg.failsafe
         f_goal = jnp.asarray(cfg.f_goal)
-        speed = jnp.asarray(fs.speed_limit)
-        dt = cfg.control_dt
         rng, k_ticks, k_obs = jax.random.split(ps.rng, 3)
         keys = jax.random.split(k_ticks, cfg.n_substeps)
 
         def tick(carry, key):
             d, ctrl, q_t, stopped, n_ik, n_v, peak = carry
-            meas = self.measure(d, ps.ft_zero, ps.ft_bias, self._noise(key))
-            ctrl, _ = controller.control_step(cfg.controller, gains, ctrl, ps.target, meas.p, meas.p_dot,
-                                              meas.wrench, f_goal)
-            # Pose command (task frame) -> world -> one DLS step from the measured joints.
-            tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
-            pos_c = tpos + tmat @ ctrl.p_cmd[:3]
-            mat_c = tmat @ spatial.euler_to_mat(ctrl.p_cmd[3:])
-            err = ik.pose_error_world(pos_c, mat_c, meas.pos, meas.mat)
-            dq, residual = ik.dls_step(meas.jac, err, cfg.ik_damping)
-            q_new = d.qpos + dq
-            # Fail-safe 1: IK solution.
-            ik_ok = failsafe.check_ik(q_new, residual, self._joint_range, fs.ik_tol)
-            q_new = jnp.where(ik_ok, q_new, q_t)
-            # Fail-safe 2: joint velocity.
-            q_new, v_lim = failsafe.limit_joint_velocity(q_new, q_t, speed, dt)
-            # Fail-safe 3: contact force (reactive): stop where the arm is.
-            violated = failsafe.force_exceeded(meas.wrench, fs.force_limit, fs.torque_limit)
-            newly = violated & ~stopped
-            stopped = stopped | violated
-            q_hold = jnp.where(newly, d.qpos, q_t)
-            q_new = jnp.where(stopped, q_hold, q_new)
-            d = mjx.step(sys, d.replace(ctrl=q_new))
-            peak = jnp.maximum(peak, jnp.linalg.norm(meas.wrench[:3]))
-            return (d, ctrl, q_new, stopped, n_ik + (~ik_ok), n_v + v_lim, peak), None
+            out = self.control_tick(d, ctrl, q_t, stopped, gains, ps.target, ps.ft_zero, ps.ft_bias, self._noise(key))
+            d = mjx.step(sys, d.replace(ctrl=out.q_target))
+            peak = jnp.maximum(peak, jnp.linalg.norm(out.wrench[:3]))
+            return (d, out.ctrl, out.q_target, out.stopped, n_ik + (~out.ik_ok), n_v + out.jvel_limited, peak), None
 
         init = (ps.data, ps.ctrl, ps.q_target, ps.stopped, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
                 jnp.zeros(()))

@@ -1,0 +1,556 @@
+"""Deployment: replay an exported bundle on the UR3e at its real rates, CPU only.
+
+The wrapper runs the *same* ``jnp`` functions as training, jitted for the CPU: the
+framework's target rule (:func:`hybrid_assembly.guidance.next_target`), the observation
+(``LInsertion._obs``), the actor (:meth:`hybrid_assembly.bundle.Bundle.act`) and the 2 ms
+controller tick with IK and fail-safe (:meth:`LInsertion.control_tick`). Kinematics come
+from native MuJoCo forward kinematics of the robot's joint readings (on hardware, the same
+model is the robot's FK); as in training, each tick sees kinematics one 2 ms cycle old.
+
+A :class:`Robot` reads joints and the wrist wrench and takes a joint target every 2 ms.
+:class:`MuJoCoRobot` simulates the UR3e in native MuJoCo; :class:`URRtdeRobot` drives the real
+arm through ``ur-rtde`` (``servoJ`` at 500 Hz, TCP force from RTDE, F/T zeroed at reset). The
+hardware class has only been run against a recording stand-in of the ``ur-rtde`` interfaces
+(tests), never on a robot.
+
+Safety on top of the training fail-safe: a hard wrench limit that stops the arm at once and
+ends the episode (``hard_limit``), and the UR3e joint speed limits enforced on every command.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import hashlib
+import json
+import pathlib
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+
+from envs.l_insertion import env as env_lib
+from envs.l_insertion import scene as scene_lib
+from hybrid_assembly import action_spaces, bundle as bundle_lib, controller, guidance, ur3e
+
+
+def model_digest(scene_cfg: scene_lib.SceneConfig) -> str:
+    """SHA-256 of the MJCF the scene config builds (identifies the robot + cell model)."""
+    return hashlib.sha256(scene_lib.scene_xml(scene_cfg).encode()).hexdigest()
+
+
+@dataclasses.dataclass(frozen=True)
+class DeployConfig:
+    """What the deployment side expects of a bundle, and its extra safety limits."""
+
+    control_hz: float = 500.0
+    """Servo rate of the robot [Hz]."""
+    policy_hz: float = 20.0
+    """Policy rate [Hz]."""
+    action_space: str | None = None
+    """Required action space (None: accept the bundle's)."""
+    gains: action_spaces.GainRanges | None = action_spaces.GainRanges()
+    """Controller ranges the robot side is set up for (None: accept the bundle's)."""
+    model_sha256: str | None = None
+    """Digest of the robot model the wrapper drives (None: the model the bundle's scene builds)."""
+    hard_force_limit: float = 45.0
+    """Measured force that stops the arm at once [N]."""
+    hard_torque_limit: float = 4.5
+    """Measured torque that stops the arm at once [N m]."""
+    max_steps: int | None = None
+    """Policy steps per episode (None: the bundle's episode length)."""
+
+
+def check_bundle(b: bundle_lib.Bundle, cfg: DeployConfig) -> None:
+    """Refuse a bundle that does not fit this deployment; the message names every difference."""
+    env_cfg = b.env_config
+    diffs = []
+    if abs(1.0 / env_cfg.control_dt - cfg.control_hz) > 1e-6:
+        diffs.append(f"control rate: bundle {1.0 / env_cfg.control_dt:g} Hz, robot {cfg.control_hz:g} Hz")
+    if abs(1.0 / env_cfg.policy_dt - cfg.policy_hz) > 1e-6:
+        diffs.append(f"policy rate: bundle {1.0 / env_cfg.policy_dt:g} Hz, wrapper {cfg.policy_hz:g} Hz")
+    if cfg.action_space is not None and env_cfg.action_space != cfg.action_space:
+        diffs.append(f"action space: bundle {env_cfg.action_space}, wrapper {cfg.action_space}")
+    if cfg.gains is not None and env_cfg.gains != cfg.gains:
+        fields = [f.name for f in dataclasses.fields(cfg.gains) if getattr(cfg.gains, f.name) != getattr(env_cfg.gains, f.name)]
+        diffs.append(f"controller ranges differ in {fields}")
+    if b.meta.get("model_sha256") is not None:
+        want = cfg.model_sha256 or model_digest(env_cfg.scene)
+        if b.meta["model_sha256"] != want:
+            diffs.append("robot model: the bundle was trained on a different MJCF (model_sha256 differs)")
+    if diffs:
+        raise bundle_lib.BundleError("bundle refused: " + "; ".join(diffs))
+
+
+# ----------------------------------------------------------------------------- robots
+
+
+class Robot(abc.ABC):
+    """The hardware interface the wrapper needs (one 2 ms servo cycle per ``send_joint_targets``)."""
+
+    wrench_frame: str = "sensor"
+    """Frame of :meth:`read_wrench`: 'sensor' (raw F/T reading, MuJoCo's convention: the force the
+    wrist exerts on the tool) or 'base' (external wrench on the TCP in the robot base frame, UR's)."""
+
+    @abc.abstractmethod
+    def reset(self, q0: np.ndarray) -> None:
+        """Move to joint configuration ``q0`` and zero the F/T sensor."""
+
+    @abc.abstractmethod
+    def read_joints(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions [rad] and velocities [rad/s]."""
+
+    @abc.abstractmethod
+    def read_wrench(self) -> np.ndarray:
+        """Force [N] and torque [N m] at the flange, in :attr:`wrench_frame`."""
+
+    @abc.abstractmethod
+    def send_joint_targets(self, q: np.ndarray) -> None:
+        """Command joint targets for the next 2 ms cycle (blocks for the cycle)."""
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Stop motion now."""
+
+
+class MuJoCoRobot(Robot):
+    """The UR3e in native MuJoCo (CPU): position servos, a wrist F/T sensor, 2 ms steps."""
+
+    wrench_frame = "sensor"
+
+    def __init__(self, model: mujoco.MjModel):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self._f = int(model.sensor_adr[model.sensor("ft_force").id])
+        self._t = int(model.sensor_adr[model.sensor("ft_torque").id])
+        self.stopped = False
+
+    def reset(self, q0):
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = q0
+        self.data.ctrl[:] = q0
+        mujoco.mj_forward(self.model, self.data)
+        self.stopped = False
+
+    def read_joints(self):
+        return self.data.qpos.copy(), self.data.qvel.copy()
+
+    def read_wrench(self):
+        d = self.data
+        return np.concatenate([d.sensordata[self._f:self._f + 3], d.sensordata[self._t:self._t + 3]])
+
+    def send_joint_targets(self, q):
+        if not self.stopped:
+            self.data.ctrl[:] = q
+        mujoco.mj_step(self.model, self.data)
+
+    def stop(self):
+        self.data.ctrl[:] = self.data.qpos
+        self.stopped = True
+
+
+class URRtdeRobot(Robot):
+    """A UR3e through ``ur-rtde`` (optional extra ``[ur]``); NOT run on hardware yet.
+
+    ``servoJ(q, 0, 0, 0.002, lookahead, gain)`` every cycle, paced with ``initPeriod`` /
+    ``waitPeriod``; joints from ``getActualQ`` / ``getActualQd``; the wrench from
+    ``getActualTCPForce`` (base frame, TCP set to the flange); ``zeroFtSensor`` at reset.
+    ``control`` and ``receive`` may be injected (tests pass a recording stand-in).
+    """
+
+    wrench_frame = "base"
+
+    def __init__(self, host: str = "192.168.1.10", control: Any = None, receive: Any = None, lookahead: float = 0.1,
+                 gain: float = 300.0, move_speed: float = 0.3, move_accel: float = 0.5):
+        if control is None or receive is None:
+            try:
+                import rtde_control
+                import rtde_receive
+            except ImportError:
+                raise RuntimeError("the ur-rtde robot needs the optional extra: pip install 'hybrid-assembly[ur]'") from None
+            control = control or rtde_control.RTDEControlInterface(host)
+            receive = receive or rtde_receive.RTDEReceiveInterface(host)
+        self.control, self.receive = control, receive
+        self.lookahead, self.gain = lookahead, gain
+        self.move_speed, self.move_accel = move_speed, move_accel
+        self.dt = 0.002
+
+    def reset(self, q0):
+        self.control.moveJ(list(map(float, q0)), self.move_speed, self.move_accel)
+        self.control.zeroFtSensor()
+
+    def read_joints(self):
+        return np.asarray(self.receive.getActualQ(), float), np.asarray(self.receive.getActualQd(), float)
+
+    def read_wrench(self):
+        return np.asarray(self.receive.getActualTCPForce(), float)
+
+    def send_joint_targets(self, q):
+        t0 = self.control.initPeriod()
+        self.control.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead, self.gain)
+        self.control.waitPeriod(t0)
+
+    def stop(self):
+        self.control.servoStop()
+        self.control.stopScript()
+
+
+# ----------------------------------------------------------------------------- the wrapper
+
+
+@struct.dataclass
+class _View:
+    """MJX-``Data``-shaped kinematic fields for :meth:`LInsertion.control_tick`."""
+
+    xpos: jax.Array
+    xmat: jax.Array
+    site_xpos: jax.Array
+    site_xmat: jax.Array
+    xanchor: jax.Array
+    xaxis: jax.Array
+    qpos: jax.Array
+    qvel: jax.Array
+    sensordata: jax.Array
+
+
+@dataclasses.dataclass
+class EpisodeLog:
+    """Per policy step arrays of one deployed episode, plus its summary."""
+
+    time: np.ndarray
+    pose: np.ndarray  # measured pose p (task frame)
+    pose_error: np.ndarray  # p_e = p_l - p
+    wrench: np.ndarray
+    target: np.ndarray  # p_l (sub-goal)
+    kp_pos: np.ndarray
+    kp_force: np.ndarray
+    s: np.ndarray
+    failsafe: np.ndarray  # bit codes: 1 IK refused, 2 joint speed limited, 4 force stop, 8 hard limit
+    obs: np.ndarray  # policy input (before normalisation)
+    action: np.ndarray
+    p_cmd: np.ndarray  # controller pose command at the end of the step
+    q_targets: np.ndarray  # [ticks, 6] joint targets sent
+    summary: dict
+
+    def save(self, path: pathlib.Path) -> None:
+        path = pathlib.Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {k: getattr(self, k) for k in ("time", "pose", "pose_error", "wrench", "target", "kp_pos", "kp_force",
+                                                 "s", "failsafe", "obs", "action", "p_cmd", "q_targets")}
+        np.savez_compressed(path, summary=np.asarray(json.dumps(self.summary)), **arrays)
+
+    @classmethod
+    def load(cls, path: pathlib.Path) -> EpisodeLog:
+        z = np.load(path)
+        return cls(**{k: z[k] for k in z.files if k != "summary"}, summary=json.loads(str(z["summary"])))
+
+
+class Deployer:
+    """Runs a bundle on a :class:`Robot` at 500 Hz control / 20 Hz policy (see module doc)."""
+
+    def __init__(self, b: bundle_lib.Bundle, robot: Robot | None = None, config: DeployConfig = DeployConfig()):
+        check_bundle(b, config)
+        self.bundle, self.config = b, config
+        self.env = env_lib.LInsertion(b.env_config)
+        m = self.env.mj_model
+        self.robot = robot if robot is not None else MuJoCoRobot(m)
+        self._kin = mujoco.MjData(m)
+        self._fk_now = mujoco.MjData(m)
+        self._f = int(m.sensor_adr[m.sensor("ft_force").id])
+        self._t = int(m.sensor_adr[m.sensor("ft_torque").id])
+        self._flange = m.site("flange").id
+        self._nsensor = m.nsensordata
+        self._space = self.env.action_space
+        lead = float(b.meta.get("lead", 1.0))
+        fw, pol, ref, n = b.framework, b.skill, b.reference, b.subgoal_every
+        env = self.env
+        cfg = env.config
+
+        def policy_step(view, ctrl, q_target, stopped, target, last_action, step, ft_zero):
+            meas = env.measure(view, ft_zero, jnp.zeros(6), jnp.zeros(6))
+            target = guidance.next_target(fw, pol, ref, n, lead, step, meas.p, target)
+            ps = env_lib.LInsertionState(data=None, ctrl=ctrl, target=target, q_target=q_target, ft_zero=ft_zero,
+                                         ft_bias=jnp.zeros(6), rng=None, step=step, last_action=last_action,
+                                         stopped=stopped)
+            obs = env._obs(ps, meas)
+            action = jnp.clip(b.act(obs), -1.0, 1.0)
+            gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
+            return obs, action, gains, target, meas
+
+        def tick(view, ctrl, q_target, stopped, gains, target, ft_zero):
+            return env.control_tick(view, ctrl, q_target, stopped, gains, target, ft_zero, jnp.zeros(6), jnp.zeros(6))
+
+        self._policy_step = jax.jit(policy_step)
+        self._tick = jax.jit(tick)
+
+    # -- kinematics ----------------------------------------------------------------
+    def flange_rotation(self, q: np.ndarray) -> np.ndarray:
+        """World orientation of the flange (sensor) frame at joints ``q`` (forward kinematics)."""
+        m, d = self.env.mj_model, self._fk_now
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        return d.site_xmat[self._flange].reshape(3, 3).copy()
+
+    def _raw_sensor(self, wrench: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """A reading in the sensor convention MuJoCo's F/T sensor uses (the wrist's force on the
+        tool, sensor frame). A base-frame external TCP wrench (UR) is rotated with the flange
+        orientation at the joints ``q`` it was read with."""
+        if self.robot.wrench_frame == "sensor":
+            return np.asarray(wrench, float)
+        r = self.flange_rotation(q)
+        return np.concatenate([-(r.T @ wrench[:3]), -(r.T @ wrench[3:])])
+
+    def _view(self, q_fk, q, qd, raw) -> _View:
+        m, d = self.env.mj_model, self._kin
+        d.qpos[:] = q_fk
+        mujoco.mj_kinematics(m, d)
+        sens = np.zeros(self._nsensor)
+        sens[self._f:self._f + 3], sens[self._t:self._t + 3] = raw[:3], raw[3:]
+        return _View(xpos=jnp.asarray(d.xpos), xmat=jnp.asarray(d.xmat.reshape(-1, 3, 3)),
+                     site_xpos=jnp.asarray(d.site_xpos), site_xmat=jnp.asarray(d.site_xmat.reshape(-1, 3, 3)),
+                     xanchor=jnp.asarray(d.xanchor), xaxis=jnp.asarray(d.xaxis), qpos=jnp.asarray(q),
+                     qvel=jnp.asarray(qd), sensordata=jnp.asarray(sens))
+
+    def true_pose(self) -> np.ndarray | None:
+        """L's true pose in the task frame where the robot is simulated (None on hardware)."""
+        if not isinstance(self.robot, MuJoCoRobot):
+            return None
+        env, d = self.env, self.robot.data
+        m = env.mj_model
+        tpos, tmat = d.xpos[env._fixture_body], d.xmat[env._fixture_body].reshape(3, 3)
+        sid = m.site("part").id
+        pos, mat = d.site_xpos[sid], d.site_xmat[sid].reshape(3, 3)
+        return np.concatenate([tmat.T @ (pos - tpos), np.asarray(env_lib.spatial.mat_to_euler(jnp.asarray(tmat.T @ mat)))])
+
+    # -- one episode -----------------------------------------------------------------
+    def run_episode(self, q0: np.ndarray, max_steps: int | None = None, video: VideoRecorder | None = None) -> EpisodeLog:
+        """Reset to joints ``q0`` and run the policy until seated, stopped, or ``max_steps``
+        (``video``: one frame per policy step, simulated robot only)."""
+        cfg = self.env.config
+        steps = max_steps or self.config.max_steps or cfg.episode_length
+        speed = np.asarray(cfg.failsafe.speed_limit)
+        dt = cfg.control_dt
+        robot = self.robot
+        robot.reset(np.asarray(q0, float))
+        q, qd = robot.read_joints()
+        q_fk = q.copy()
+        self._kin.qpos[:] = q
+        mujoco.mj_kinematics(self.env.mj_model, self._kin)
+        # MuJoCo's sensor is zeroed here in software, as the env does at reset; ur-rtde zeroes the
+        # real sensor in Robot.reset (zeroFtSensor), so its readings arrive zeroed.
+        first = self._raw_sensor(robot.read_wrench(), q)
+        ft_zero = jnp.asarray(first) if robot.wrench_frame == "sensor" else jnp.zeros(6)
+        view = self._view(q_fk, q, qd, first)
+        meas0 = self.env.measure(view, ft_zero, jnp.zeros(6), jnp.zeros(6))
+        ctrl = controller.init_state(meas0.p)
+        q_target = jnp.asarray(q)
+        stopped = jnp.zeros((), bool)
+        target = jnp.zeros(6)
+        last_action = jnp.zeros(self._space.size)
+        logs = {k: [] for k in ("pose", "pose_error", "wrench", "target", "kp_pos", "kp_force", "s", "failsafe", "obs",
+                                "action", "p_cmd")}
+        sent, peak_f, peak_t, outcome, success_step = [], 0.0, 0.0, "timeout", None
+        for step in range(steps):
+            obs, action, gains, target, meas = self._policy_step(view, ctrl, q_target, stopped, target, last_action,
+                                                                 jnp.asarray(step, jnp.int32), ft_zero)
+            code = 0
+            for _ in range(cfg.n_substeps):
+                out = self._tick(view, ctrl, q_target, stopped, gains, target, ft_zero)
+                ctrl, stopped = out.ctrl, out.stopped
+                w = np.asarray(out.wrench)
+                f_n, t_n = float(np.linalg.norm(w[:3])), float(np.linalg.norm(w[3:]))
+                peak_f, peak_t = max(peak_f, f_n), max(peak_t, t_n)
+                code |= (0 if bool(out.ik_ok) else 1) | (2 if bool(out.jvel_limited) else 0) | (4 if bool(out.violated) else 0)
+                if f_n > self.config.hard_force_limit or t_n > self.config.hard_torque_limit:
+                    robot.stop()
+                    code |= 8
+                    outcome = "hard_limit"
+                    break
+                q_cmd = np.asarray(out.q_target, float)
+                # UR3e joint speed limits, enforced again on what is sent (against the last command,
+                # as the fail-safe does; a no-op unless something upstream is wrong).
+                q_prev = np.asarray(q_target, float)
+                q_cmd = q_prev + np.clip(q_cmd - q_prev, -speed * dt, speed * dt)
+                robot.send_joint_targets(q_cmd)
+                sent.append(q_cmd)
+                q_target = jnp.asarray(q_cmd)
+                q_fk = q
+                q, qd = robot.read_joints()
+                view = self._view(q_fk, q, qd, self._raw_sensor(robot.read_wrench(), q))
+            last_action = action
+            if video is not None and isinstance(robot, MuJoCoRobot):
+                video.capture(robot.data)
+            p_e = np.asarray(env_lib.spatial.pose_error(target, meas.p))
+            for k, v in (("pose", meas.p), ("pose_error", p_e), ("wrench", meas.wrench), ("target", target),
+                         ("kp_pos", gains.kp_pos), ("kp_force", gains.kp_force), ("s", gains.s), ("failsafe", code),
+                         ("obs", obs), ("action", action), ("p_cmd", ctrl.p_cmd)):
+                logs[k].append(np.asarray(v))
+            if outcome == "hard_limit":
+                break
+            if bool(stopped):
+                outcome = "force_failsafe"
+                robot.stop()
+                break
+            tp = self.true_pose()
+            pose_now = tp if tp is not None else np.asarray(self.env.measure(view, ft_zero, jnp.zeros(6), jnp.zeros(6)).p)
+            e = np.asarray(env_lib.spatial.pose_error(jnp.zeros(6), jnp.asarray(pose_now)))
+            if np.linalg.norm(e[:3]) < cfg.goal_tol_pos and np.linalg.norm(e[3:]) < cfg.goal_tol_rot:
+                outcome, success_step = "seated", step + 1
+                break
+        n = len(logs["pose"])
+        summary = {"outcome": outcome, "success": outcome == "seated",
+                   "time_to_insert_s": success_step * cfg.policy_dt if success_step else None, "steps": n,
+                   "peak_force_n": peak_f, "peak_torque_nm": peak_t,
+                   "ik_refusals": int(sum(1 for c in logs["failsafe"] if c & 1)),
+                   "speed_limited_steps": int(sum(1 for c in logs["failsafe"] if c & 2))}
+        arr = {k: np.stack(v) if v else np.zeros((0,)) for k, v in logs.items()}
+        return EpisodeLog(time=np.arange(1, n + 1) * cfg.policy_dt, q_targets=np.asarray(sent), summary=summary, **arr)
+
+
+def start_joints(env: env_lib.LInsertion, keys) -> np.ndarray:
+    """Joint configurations of the MJX env's resets for ``keys`` (the paper's start poses)."""
+    states = jax.jit(jax.vmap(env.reset))(keys)
+    return np.asarray(states.pipeline_state.data.qpos)
+
+
+def plot_policy(path: pathlib.Path, logs: list[tuple[str, EpisodeLog]]) -> None:
+    """Fig. 8: p_e, f, tau, K_p^p and K_p^f against time, one column per episode (e.g. initial
+    and learned policy side by side)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = (("pose_error", slice(0, 3), "p_e pos [mm]", 1e3), ("pose_error", slice(3, 6), "p_e rot [rad]", 1.0),
+            ("wrench", slice(0, 3), "f [N]", 1.0), ("wrench", slice(3, 6), "tau [N m]", 1.0),
+            ("kp_pos", slice(0, 6), "K_p^p [1/s]", 1.0), ("kp_force", slice(0, 6), "K_p^f", 1.0))
+    fig, axes = plt.subplots(len(rows), len(logs), figsize=(5 * len(logs), 11), sharex="col", squeeze=False)
+    names = ("x", "y", "z")
+    for c, (label, log) in enumerate(logs):
+        for r, (key, sl, ylabel, scale) in enumerate(rows):
+            ax = axes[r, c]
+            data = getattr(log, key)
+            if data.size:
+                for j, col in enumerate(range(sl.start, sl.stop)):
+                    ax.plot(log.time, data[:, col] * scale, lw=1, label=(names + names)[j] if key in ("pose_error", "wrench") else None)
+            ax.set_ylabel(ylabel, fontsize=8)
+            ax.grid(alpha=0.3)
+            if r == 0:
+                ax.set_title(f"{label}: {log.summary['outcome']}", fontsize=9)
+        axes[-1, c].set_xlabel("time [s]")
+        axes[0, c].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- start poses, video, eval
+
+
+def sample_start_poses(env_cfg, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` start poses from the paper's distribution (uniform around ``start_pose``)."""
+    rng = np.random.default_rng(seed)
+    half = np.asarray(env_cfg.start_range)
+    return np.asarray(env_cfg.start_pose) + rng.uniform(-half, half, (n, 6))
+
+
+class VideoRecorder:
+    """Off-screen frames with ``mujoco.Renderer`` (EGL/OSMesa), written as .gif (Pillow) or
+    .mp4 (``imageio`` + ``imageio-ffmpeg``, the optional extra ``[video]``)."""
+
+    def __init__(self, model: mujoco.MjModel, path: pathlib.Path, fps: int = 20, size: tuple[int, int] = (480, 640)):
+        self.path = pathlib.Path(path)
+        if self.path.suffix not in (".gif", ".mp4"):
+            raise ValueError(f"video must end in .gif or .mp4, got {self.path.name}")
+        if self.path.suffix == ".mp4":
+            try:
+                import imageio_ffmpeg  # noqa: F401
+            except ImportError:
+                raise RuntimeError("mp4 needs imageio and imageio-ffmpeg: pip install 'hybrid-assembly[video]' "
+                                   "(or write a .gif)") from None
+        try:
+            self.renderer = mujoco.Renderer(model, *size)
+        except Exception as e:  # noqa: BLE001
+            raise RuntimeError(f"off-screen rendering failed ({e}); set MUJOCO_GL=egl (GPU/EGL) or osmesa") from None
+        self.fps, self.frames = fps, []
+        self.cam = mujoco.MjvCamera()
+        self.cam.lookat[:] = model.body("fixture").pos if model.body("fixture").pos.any() else (0.3, 0.0, 0.1)
+        self.cam.distance, self.cam.azimuth, self.cam.elevation = 0.35, 90.0, -15.0
+
+    def capture(self, data: mujoco.MjData) -> None:
+        self.renderer.update_scene(data, self.cam)
+        self.frames.append(self.renderer.render().copy())
+
+    def write(self) -> pathlib.Path:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.suffix == ".gif":
+            from PIL import Image
+
+            imgs = [Image.fromarray(f) for f in self.frames]
+            imgs[0].save(self.path, save_all=True, append_images=imgs[1:], duration=int(1000 / self.fps), loop=0)
+        else:
+            import imageio
+
+            imageio.mimwrite(self.path, self.frames, fps=self.fps)
+        return self.path
+
+
+def make_mjx_evaluate(b: bundle_lib.Bundle, noise: bool = False):
+    """Jitted ``evaluate(keys) -> dict`` of the bundle's policy in the MJX env (the training
+    side of the sim-to-sim check): success, time to insert, peak force per episode."""
+    import envs
+
+    cfg = b.env_config
+    if not noise:
+        cfg = dataclasses.replace(cfg, ft_noise_std=(0.0, 0.0), ft_bias_range=(0.0, 0.0))
+    base = envs.load("l_insertion", config=cfg)
+    genv = guidance.GuidedEnv(base, b.framework, policy=b.skill, reference=None if b.reference is None else np.asarray(b.reference),
+                              subgoal_every=b.subgoal_every, lead=b.meta.get("lead"))
+
+    def one(key):
+        s = genv.reset(key)
+
+        def cond(c):
+            return (c[-1] < cfg.episode_length) & ~c[1]
+
+        def body(c):
+            s, done, succ, steps, peak, i = c
+            n = genv.step(s, b.act(s.obs))
+            m = n.metrics
+            return (n, n.done > 0, succ | (m["success"] > 0), steps + 1, jnp.maximum(peak, m["peak_force"]), i + 1)
+
+        c = (s, jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros((), jnp.int32))
+        _, _, succ, steps, peak, _ = jax.lax.while_loop(cond, body, c)
+        return {"success": succ, "steps": steps, "peak_force": peak, "q0": s.pipeline_state.data.qpos}
+
+    return jax.jit(jax.vmap(one)), base
+
+
+def sim_to_sim(b: bundle_lib.Bundle, episodes: int, seed: int = 0, log=print) -> tuple[list[dict], dict]:
+    """The same start poses in the MJX env and in the CPU wrapper; per-episode rows and a summary."""
+    evaluate, base = make_mjx_evaluate(b)
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    log(f"MJX: {episodes} episodes ...")
+    mj = jax.device_get(evaluate(keys))
+    dep = Deployer(b)
+    rows = []
+    for i in range(episodes):
+        ep = dep.run_episode(np.asarray(mj["q0"][i]))
+        rows.append({"episode": i, "mjx_success": bool(mj["success"][i]),
+                     "mjx_time_s": float(mj["steps"][i]) * base.dt if mj["success"][i] else None,
+                     "mjx_peak_force_n": float(mj["peak_force"][i]), "cpu_success": ep.summary["success"],
+                     "cpu_time_s": ep.summary["time_to_insert_s"], "cpu_peak_force_n": ep.summary["peak_force_n"],
+                     "cpu_outcome": ep.summary["outcome"]})
+        log(f"  episode {i}: MJX {'seated' if rows[-1]['mjx_success'] else 'not seated'}, CPU {ep.summary['outcome']}")
+
+    def agg(prefix):
+        succ = [r[f"{prefix}_success"] for r in rows]
+        times = [r[f"{prefix}_time_s"] for r in rows if r[f"{prefix}_time_s"] is not None]
+        return {"success_rate": float(np.mean(succ)), "time_to_insert_s": float(np.mean(times)) if times else None,
+                "peak_force_n": float(np.mean([r[f"{prefix}_peak_force_n"] for r in rows]))}
+
+    return rows, {"mjx": agg("mjx"), "cpu_mujoco": agg("cpu"), "episodes": episodes}

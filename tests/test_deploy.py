@@ -1,0 +1,203 @@
+"""Deployment wrapper: parity with the MJX env, bundle refusal, safety, ur-rtde command stream, CLI."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import envs
+from hybrid_assembly import bundle, cli, deploy, guidance
+
+
+@pytest.fixture(scope="module")
+def tiny_bundle(full_run, tmp_path_factory):
+    run_dir, _ = full_run
+    out = bundle.export_run(run_dir / "full", tmp_path_factory.mktemp("bundle") / "b", log=lambda s: None)
+    return out, bundle.load(out)
+
+
+@pytest.fixture(scope="module")
+def deployer(tiny_bundle):
+    return deploy.Deployer(tiny_bundle[1])
+
+
+def test_parity_with_the_mjx_env(tiny_bundle, deployer):
+    """One seeded state through the MJX env and through the CPU wrapper: observation, action,
+    controller output and joint targets agree (MJX vs native MuJoCo physics over 25 ticks)."""
+    b = tiny_bundle[1]
+    cfg = dataclasses.replace(b.env_config, ft_noise_std=(0.0, 0.0), ft_bias_range=(0.0, 0.0))
+    genv = guidance.GuidedEnv(envs.load("l_insertion", config=cfg), b.framework, policy=b.skill,
+                              subgoal_every=b.subgoal_every, lead=b.meta["lead"])
+    s0 = jax.jit(genv.reset)(jax.random.PRNGKey(4))
+    a0 = b.act(s0.obs)
+    s1 = jax.jit(genv.step)(s0, a0)
+    s2 = jax.jit(genv.step)(s1, b.act(s1.obs))
+    log = deployer.run_episode(np.asarray(s0.pipeline_state.data.qpos), max_steps=2)
+    # Tolerances: MJX computes in float32, the wrapper's native MuJoCo kinematics in float64; the
+    # skill network amplifies pose differences (its y/phi/psi inputs are scaled by 1/1e-3).
+    ps0 = s0.pipeline_state
+    p0 = genv.unwrapped.measure(ps0.data, ps0.ft_zero, ps0.ft_bias, jnp.zeros(6)).p
+    np.testing.assert_allclose(log.pose[0], p0, atol=1e-6)  # m / rad
+    np.testing.assert_allclose(log.target[0], ps0.target, atol=2e-5)
+    np.testing.assert_allclose(log.obs[0], s0.obs, atol=1e-3)
+    np.testing.assert_allclose(log.action[0], a0, atol=1e-3)
+    np.testing.assert_allclose(log.p_cmd[0], s1.pipeline_state.ctrl.p_cmd, atol=5e-5)
+    np.testing.assert_allclose(log.q_targets[24], s1.pipeline_state.q_target, atol=1e-4)  # rad
+    np.testing.assert_allclose(log.obs[1], s1.obs, atol=3e-3)
+    np.testing.assert_allclose(log.q_targets[49], s2.pipeline_state.q_target, atol=2e-4)
+    assert log.q_targets.shape == (50, 6)
+    assert np.abs(log.q_targets[49] - log.q_targets[0]).max() > 1e-4  # the arm moved
+
+
+def test_mismatched_bundles_are_refused(tiny_bundle):
+    b = tiny_bundle[1]
+    with pytest.raises(bundle.BundleError, match="action space: bundle P-14, wrapper P-9"):
+        deploy.check_bundle(b, deploy.DeployConfig(action_space="P-9"))
+    with pytest.raises(bundle.BundleError, match=r"controller ranges differ in \['pd_range'\]"):
+        deploy.check_bundle(b, deploy.DeployConfig(gains=dataclasses.replace(deploy.DeployConfig().gains, pd_range=2.0)))
+    with pytest.raises(bundle.BundleError, match="policy rate: bundle 25 Hz"):
+        deploy.check_bundle(b.replace(meta={**b.meta, "env": {**b.meta["env"], "n_substeps": 20}}), deploy.DeployConfig())
+    with pytest.raises(bundle.BundleError, match="robot model"):
+        deploy.check_bundle(b, deploy.DeployConfig(model_sha256="0" * 64))
+    deploy.check_bundle(b, deploy.DeployConfig(action_space="P-14"))  # the matching one passes
+
+
+def test_hard_wrench_limit_stops_at_once(tiny_bundle):
+    dep = deploy.Deployer(tiny_bundle[1], config=deploy.DeployConfig(hard_force_limit=1e-3))
+    q0 = dep.env.solve_ik_cpu(np.asarray(dep.env.config.start_pose))
+    log = dep.run_episode(q0, max_steps=10)
+    assert log.summary["outcome"] == "hard_limit" and not log.summary["success"]
+    assert log.failsafe[-1] & 8 and dep.robot.stopped
+    assert len(log.q_targets) < 10 * 25
+
+
+class _RecordingMuJoCo(deploy.MuJoCoRobot):
+    def __init__(self, model):
+        super().__init__(model)
+        self.q, self.qd, self.raw = [], [], []
+
+    def _rec(self):
+        self.q.append(self.data.qpos.copy()); self.qd.append(self.data.qvel.copy()); self.raw.append(self.read_wrench())
+
+    def reset(self, q0):
+        super().reset(q0)
+        self._rec()
+
+    def send_joint_targets(self, q):
+        super().send_joint_targets(q)
+        self._rec()
+
+
+class _FakeRTDE:
+    """Stand-in for rtde_control.RTDEControlInterface + rtde_receive.RTDEReceiveInterface that
+    replays recorded readings (one per 2 ms cycle) and records every command."""
+
+    def __init__(self, q, qd, tcp):
+        self.q, self.qd, self.tcp, self.k = q, qd, tcp, 0
+        self.calls = []
+
+    def moveJ(self, q, speed, accel):
+        self.calls.append(("moveJ", list(q), speed, accel))
+
+    def zeroFtSensor(self):
+        self.calls.append(("zeroFtSensor",))
+
+    def initPeriod(self):
+        self.calls.append(("initPeriod",)); return self.k
+
+    def waitPeriod(self, t):
+        self.calls.append(("waitPeriod", t))
+
+    def servoJ(self, q, v, a, t, lookahead, gain):
+        self.calls.append(("servoJ", list(q), v, a, t, lookahead, gain)); self.k += 1
+
+    def servoStop(self):
+        self.calls.append(("servoStop",))
+
+    def stopScript(self):
+        self.calls.append(("stopScript",))
+
+    def getActualQ(self):
+        return list(self.q[self.k])
+
+    def getActualQd(self):
+        return list(self.qd[self.k])
+
+    def getActualTCPForce(self):
+        return list(self.tcp[self.k])
+
+
+def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
+    b = tiny_bundle[1]
+    sim = deploy.Deployer(b)
+    rec = _RecordingMuJoCo(sim.env.mj_model)
+    sim.robot = rec
+    q0 = sim.env.solve_ik_cpu(np.asarray(sim.env.config.start_pose) + np.array([0.002, 0, 0.003, 0, 0.02, 0]))
+    ref = sim.run_episode(q0, max_steps=4)
+    # What the UR reports: the zeroed external wrench on the TCP in the base frame.
+    zero = rec.raw[0]
+    tcp = []
+    for q, raw in zip(rec.q, rec.raw):
+        r = sim.flange_rotation(q)
+        z = raw - zero
+        tcp.append(np.concatenate([-(r @ z[:3]), -(r @ z[3:])]))
+    fake = _FakeRTDE(rec.q, rec.qd, tcp)
+    ur = deploy.URRtdeRobot(control=fake, receive=fake)
+    got = deploy.Deployer(b, ur).run_episode(q0, max_steps=4)
+    servo = [c for c in fake.calls if c[0] == "servoJ"]
+    assert fake.calls[0][0] == "moveJ" and fake.calls[1] == ("zeroFtSensor",)
+    np.testing.assert_allclose(fake.calls[0][1], q0)
+    assert len(servo) == len(ref.q_targets) == 100
+    assert all(c[2:] == (0.0, 0.0, 0.002, 0.1, 300.0) for c in servo)
+    assert sum(c[0] == "initPeriod" for c in fake.calls) == sum(c[0] == "waitPeriod" for c in fake.calls) == 100
+    # The same stream up to float32 rounding: the controller runs in float32 and the UR's wrench
+    # goes through a base -> sensor frame change (a few ulps, 1.2e-7 rad seen).
+    np.testing.assert_allclose(np.array([c[1] for c in servo]), ref.q_targets, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(got.wrench, ref.wrench, atol=1e-4)
+    ur.stop()
+    assert fake.calls[-2:] == [("servoStop",), ("stopScript",)]
+
+
+def test_missing_ur_rtde_says_how_to_install():
+    try:
+        import rtde_control  # noqa: F401
+        pytest.skip("ur-rtde is installed")
+    except ImportError:
+        pass
+    with pytest.raises(RuntimeError, match=r"hybrid-assembly\[ur\]"):
+        deploy.URRtdeRobot("10.0.0.1")
+
+
+def test_episode_log_round_trip_and_fig8(deployer, tmp_path):
+    q0 = deployer.env.solve_ik_cpu(np.asarray(deployer.env.config.start_pose))
+    log = deployer.run_episode(q0, max_steps=3)
+    log.save(tmp_path / "ep.npz")
+    back = deploy.EpisodeLog.load(tmp_path / "ep.npz")
+    np.testing.assert_array_equal(back.q_targets, log.q_targets)
+    assert back.summary == log.summary and back.kp_pos.shape == (3, 6)
+    deploy.plot_policy(tmp_path / "fig8.png", [("a", log), ("b", back)])
+    assert (tmp_path / "fig8.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_cli_deploy_run_eval_plot(tiny_bundle, tmp_path, capsys):
+    path = tiny_bundle[0]
+    out = tmp_path / "dep"
+    assert cli.main(["deploy", "run", "--bundle", str(path), "--episodes", "2", "--max-steps", "3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "episode 1:" in text and "peak force" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["episodes"]) == 2 and (out / "fig8.png").exists() and (out / "episode_001.npz").exists()
+    assert cli.main(["deploy", "plot", "--logs", str(out / "episode_000.npz"), str(out / "episode_001.npz"),
+                     "--out", str(tmp_path / "f.png")]) == 0
+    assert (tmp_path / "f.png").exists()
+    assert cli.main(["deploy", "eval", "--bundle", str(path), "--episodes", "2", "--out", str(tmp_path / "ev")]) == 0
+    text = capsys.readouterr().out
+    assert "| MJX (training) |" in text and "| MuJoCo CPU (deploy wrapper) |" in text
+    rows = (tmp_path / "ev" / "sim_to_sim.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("episode,mjx_success")
+    assert cli.main(["deploy", "run", "--bundle", str(tmp_path)]) == 2
+    assert "no bundle.json" in capsys.readouterr().err
