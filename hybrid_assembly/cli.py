@@ -443,6 +443,10 @@ class DeployPlot:
 
 
 def cmd_deploy_run(a: DeployRun) -> int:
+    import os
+
+    if a.video is not None:  # off-screen GL must be chosen before MuJoCo is imported
+        os.environ.setdefault("MUJOCO_GL", "egl")
     import numpy as np
 
     from hybrid_assembly import bundle, deploy
@@ -508,7 +512,7 @@ def cmd_deploy_eval(a: DeployEval) -> int:
         w.writeheader(); w.writerows(rows)
     (a.out / "summary.json").write_text(json.dumps({"bundle": str(a.bundle), **summary}, indent=1))
     fmt = lambda v, spec: "-" if v is None else format(v, spec)
-    print(f"\n| simulator | success | time to insert [s] | peak force [N] |\n|---|---|---|---|")
+    print("\n| simulator | success | time to insert [s] | peak force [N] |\n|---|---|---|---|")
     for name, key in (("MJX (training)", "mjx"), ("MuJoCo CPU (deploy wrapper)", "cpu_mujoco")):
         r = summary[key]
         print(f"| {name} | {r['success_rate']:.0%} | {fmt(r['time_to_insert_s'], '.2f')} | {fmt(r['peak_force_n'], '.1f')} |")

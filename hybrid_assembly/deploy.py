@@ -24,7 +24,6 @@ import dataclasses
 import hashlib
 import json
 import pathlib
-import time
 from typing import Any
 
 import jax
@@ -35,7 +34,8 @@ from flax import struct
 
 from envs.l_insertion import env as env_lib
 from envs.l_insertion import scene as scene_lib
-from hybrid_assembly import action_spaces, bundle as bundle_lib, controller, guidance, ur3e
+from hybrid_assembly import action_spaces, controller, guidance
+from hybrid_assembly import bundle as bundle_lib
 
 
 def model_digest(scene_cfg: scene_lib.SceneConfig) -> str:

@@ -5,7 +5,6 @@ import json
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
 
@@ -201,3 +200,23 @@ def test_cli_deploy_run_eval_plot(tiny_bundle, tmp_path, capsys):
     assert len(rows) == 3 and rows[0].startswith("episode,mjx_success")
     assert cli.main(["deploy", "run", "--bundle", str(tmp_path)]) == 2
     assert "no bundle.json" in capsys.readouterr().err
+
+
+def test_cli_deploy_video_off_screen(tiny_bundle, tmp_path):
+    """--video renders off-screen (EGL) in a fresh process and writes an animated GIF."""
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "v.gif"
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    p = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "deploy", "run", "--bundle", str(tiny_bundle[0]),
+                        "--max-steps", "3", "--video", str(out), "--out", str(tmp_path / "d")],
+                       capture_output=True, text=True, timeout=600, env=env)
+    if p.returncode != 0 and "rendering failed" in p.stderr:
+        pytest.skip("no off-screen OpenGL (EGL/OSMesa) on this machine")
+    assert p.returncode == 0, p.stderr[-2000:]
+    from PIL import Image
+
+    img = Image.open(out)
+    assert img.n_frames == 3 and img.size == (640, 480)
