@@ -289,7 +289,7 @@ class Train:
     resume: pathlib.Path | None = None
     """Continue the run in this folder from its latest checkpoint (pass no other flags)."""
     preset: Literal["tiny", "cpu", "gpu"] = "cpu"
-    """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 20K steps, minutes) or 'gpu' (1024 envs, 2M steps)."""
+    """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 12K steps, minutes) or 'gpu' (1024 envs, 2M steps)."""
     framework: Literal["hgcil", "gcbc", "bc", "recorded", "vanilla"] | None = None
     """Trajectory framework (default hgcil); vanilla = SAC tracking p_h with no trajectory learning."""
     action_space: Literal["P-9", "P-14", "P-19", "P-24"] | None = None
@@ -412,8 +412,9 @@ class DeployRun:
     """Write the first episode as a video (.gif, or .mp4 with the [video] extra); simulated robot only."""
     compare: pathlib.Path | None = None
     """A second bundle (e.g. the initial policy) run from the same start for the Fig. 8 side-by-side."""
-    out: pathlib.Path = pathlib.Path("runs/deploy")
-    """Folder for episode_*.npz logs, summary.json and fig8.png."""
+    out: pathlib.Path | None = None
+    """Folder for episode_*.npz logs, summary.json and fig8.png (default runs/deploy/NAME, NAME the
+    bundle's folder, or its run's folder for RUN/bundle)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -465,6 +466,8 @@ def cmd_deploy_run(a: DeployRun) -> int:
         return 2
     env_cfg = b.env_config
     starts = deploy.sample_start_poses(env_cfg, a.episodes, a.seed)
+    name = a.bundle.resolve().name if a.bundle.resolve().name != "bundle" else a.bundle.resolve().parent.name
+    a = dataclasses.replace(a, out=a.out or pathlib.Path("runs/deploy") / name)
     a.out.mkdir(parents=True, exist_ok=True)
     summaries = []
     first_log = None

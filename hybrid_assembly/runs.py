@@ -347,7 +347,7 @@ def _log_epoch(log, epoch, cfg, rows, evaluated, wall):
     mean = lambda k: float(np.nanmean([r[k] for r in rows])) if any(not math.isnan(r[k]) for r in rows) else float("nan")
     line = (f"epoch {epoch:>4}/{cfg.num_epochs}  steps {rows[0]['env_steps']:>9,}  {rows[0]['env_steps_per_s']:>9,.0f}/s  "
             f"train return {_fmt(mean('train_return'), '7.1f')} success {_fmt(mean('train_success'))}  "
-            f"alpha {mean('alpha'):.3f}")
+            f"alpha {_fmt(mean('alpha'), '.3f')}")
     if evaluated:
         line += (f"  | eval success {_fmt(mean('eval_success'))} return {_fmt(mean('eval_return'), '.1f')} "
                  f"peak {_fmt(mean('eval_peak_force'), '.1f')} N")

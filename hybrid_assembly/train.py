@@ -62,7 +62,7 @@ class TrainConfig:
     """Independent agents trained in one program (vmap); seed i uses ``seed + i``."""
     seed: int = 0
     """First seed."""
-    total_steps: int = 20_000
+    total_steps: int = 12_000
     """Env steps per seed (the paper: 100K per model)."""
     steps_per_epoch: int = 25
     """Training steps (each: N env steps + updates) per jitted epoch."""
@@ -74,9 +74,9 @@ class TrainConfig:
     """Replay slots per seed."""
     normalize_obs: bool = True
     """Running mean/std normalisation of observations for actor and critics."""
-    eval_every: int = 4
+    eval_every: int = 10
     """Epochs between evaluations (and the last epoch always)."""
-    eval_envs: int = 16
+    eval_envs: int = 8
     """Evaluation episodes (deterministic policy, fixed start poses)."""
     checkpoint_every: int = 4
     """Epochs between checkpoints (and the last epoch always)."""
@@ -119,7 +119,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 """Starting points, overridable field by field: ``tiny`` (a smoke test of the whole pipeline:
 4 envs, 48 steps, small networks, contacts off so MJX compiles fast; learns nothing), ``cpu``
-(the defaults: a small run in minutes on a laptop) and ``gpu`` (1024 envs per seed, 2M env
+(the defaults: 16 envs, 12K env steps, about 6 minutes on 2 CPU cores) and ``gpu`` (1024 envs per seed, 2M env
 steps, 16 updates of 512 per step)."""
 
 
@@ -310,8 +310,9 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         ts = ts.replace(key=key)
         ts, (losses, ep, learned) = jax.lax.scan(lambda c, _: train_step(c, pool), ts, None,
                                                  length=cfg.steps_per_epoch)
-        w = jnp.maximum(jnp.sum(learned), 1.0)
-        out = {k: jnp.sum(v * learned) / w for k, v in losses.items()}
+        w = jnp.sum(learned)
+        # Loss metrics average the steps that learned; NaN for an epoch of warm-up only.
+        out = {k: jnp.where(w > 0, jnp.sum(v * learned) / jnp.maximum(w, 1.0), jnp.nan) for k, v in losses.items()}
         out.update({k: jnp.sum(v).astype(jnp.float32) for k, v in ep.items()})
         out["env_steps"] = ts.env_steps
         out["grad_steps"] = ts.sac.step

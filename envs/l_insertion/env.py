@@ -106,44 +106,15 @@ def default_config() -> LInsertionConfig:
     return LInsertionConfig()
 
 
-def _field_paths(cfg, prefix=""):
-    out = {}
-    for f in dataclasses.fields(cfg):
-        v = getattr(cfg, f.name)
-        out[prefix + f.name] = v
-        if dataclasses.is_dataclass(v):
-            out.update(_field_paths(v, prefix + f.name + "."))
-    return out
-
-
 def apply_overrides(cfg: LInsertionConfig, overrides: dict[str, Any] | None) -> LInsertionConfig:
     """Return ``cfg`` with ``overrides`` applied.
 
     Keys are field paths (``"scene.clearance"``, ``"action_space"``) or, where unambiguous, a
-    nested field's own name (``"clearance"``).
+    nested field's own name (``"clearance"``); see :func:`hybrid_assembly.configs.override`.
     """
-    if not overrides:
-        return cfg
-    paths = _field_paths(cfg)
-    for key, value in overrides.items():
-        if key not in paths:
-            matches = [p for p in paths if p.split(".")[-1] == key]
-            if len(matches) != 1:
-                hint = f"; did you mean one of {matches}?" if matches else ""
-                raise ValueError(f"unknown config field {key!r}{hint} (valid: {sorted(paths)})")
-            key = matches[0]
-        parts = key.split(".")
+    from hybrid_assembly import configs
 
-        def _set(obj, parts, value):
-            if len(parts) == 1:
-                old = getattr(obj, parts[0])
-                if isinstance(old, tuple) and not isinstance(value, tuple):
-                    value = tuple(value)
-                return dataclasses.replace(obj, **{parts[0]: value})
-            return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:], value)})
-
-        cfg = _set(cfg, parts, value)
-    return cfg
+    return configs.override(cfg, overrides)
 
 
 @struct.dataclass
