@@ -90,8 +90,10 @@ def run_brax(cfg: train.TrainConfig, num_timesteps: int, num_evals: int, log=pri
     wall = time.perf_counter() - t0
     hit = next((p for p in points if p[2] >= cfg.success_target), None)
     sps = float(metrics.get("training/sps", float("nan")))
+    # Between the last two evaluations (after the first training epoch, which compiles).
+    steady = ((points[-1][0] - points[-2][0]) / (points[-1][1] - points[-2][1])) if len(points) >= 3 else None
     grad_steps = num_timesteps // cfg.num_envs * cfg.updates_per_step
-    return {"trainer": "brax_sac", "env_steps_per_s": sps, "env_steps": num_timesteps, "grad_steps": grad_steps,
+    return {"trainer": "brax_sac", "env_steps_per_s": sps, "env_steps_per_s_steady": steady, "env_steps": num_timesteps, "grad_steps": grad_steps,
             "grad_updates_per_s": grad_steps / wall, "wall_s": wall, "wall_to_target_s": hit[1] if hit else None,
             "env_steps_to_target": hit[0] if hit else None,
             "final_eval_success": points[-1][2] if points else None,
@@ -113,7 +115,8 @@ def run(cfg: train.TrainConfig, budget_s: float, out: pathlib.Path | None, brax:
     if out is not None:  # written now, so a Brax run cut short by a time limit keeps ours
         bench.append_results(out, rows[-1:])
     if brax:
-        n_evals = max(2, rows[0]["env_steps"] // (cfg.steps_per_epoch_env * cfg.eval_every))
+        # At least 5 evaluations, so that a steady rate after the compiling first epoch exists.
+        n_evals = max(5, rows[0]["env_steps"] // (cfg.steps_per_epoch_env * cfg.eval_every))
         rows.append({**common, **run_brax(cfg, rows[0]["env_steps"], min(n_evals, 20), log), **info})
         log(f"  brax: {rows[1]['env_steps_per_s']:,.0f} env steps/s, {rows[1]['grad_updates_per_s']:,.0f} updates/s, "
             f"best eval success {rows[1]['best_eval_success']}, to target {rows[1]['wall_to_target_s']} s")
