@@ -6,11 +6,17 @@ Human Assembly Skills Using Hybrid Trajectory and Force Learning" (ICRA 2021).
 
 import contextlib as _contextlib
 import io as _io
+import os as _os
 import sys as _sys
 
 from hybrid_assembly import _xla
 
 _xla.apply()
+
+# MuJoCo picks its OpenGL backend when it is first imported (just below). Without a display only
+# off-screen EGL (or OSMesa) can render (deploy run --video); choose EGL unless told otherwise.
+if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+    _os.environ["MUJOCO_GL"] = "egl"
 
 # mujoco.mjx prints "Failed to import warp" on import where the optional Warp backend is
 # absent (it always is here: we use MJX's JAX implementation). Keep any other output.

@@ -444,10 +444,6 @@ class DeployPlot:
 
 
 def cmd_deploy_run(a: DeployRun) -> int:
-    import os
-
-    if a.video is not None:  # off-screen GL must be chosen before MuJoCo is imported
-        os.environ.setdefault("MUJOCO_GL", "egl")
     import numpy as np
 
     from hybrid_assembly import bundle, deploy
@@ -474,7 +470,11 @@ def cmd_deploy_run(a: DeployRun) -> int:
     print(f"deploying {a.bundle} ({b.framework} + SAC, {env_cfg.action_space}) on {a.robot}: {a.episodes} episode(s)")
     for i, p0 in enumerate(starts):
         q0 = dep.env.solve_ik_cpu(p0)
-        video = deploy.VideoRecorder(dep.env.mj_model, a.video) if (a.video is not None and i == 0) else None
+        try:
+            video = deploy.VideoRecorder(dep.env.mj_model, a.video) if (a.video is not None and i == 0) else None
+        except (RuntimeError, ValueError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         t0 = time.perf_counter()
         log = dep.run_episode(q0, a.max_steps, video=video)
         log.save(a.out / f"episode_{i:03d}.npz")
