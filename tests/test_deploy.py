@@ -202,21 +202,20 @@ def test_cli_deploy_run_eval_plot(tiny_bundle, tmp_path, capsys):
     assert "no bundle.json" in capsys.readouterr().err
 
 
-def test_cli_deploy_video_off_screen(tiny_bundle, tmp_path):
-    """--video renders off-screen (EGL) in a fresh process and writes an animated GIF."""
-    import os
-    import subprocess
-    import sys
-
-    out = tmp_path / "v.gif"
-    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
-    p = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "deploy", "run", "--bundle", str(tiny_bundle[0]),
-                        "--max-steps", "3", "--video", str(out), "--out", str(tmp_path / "d")],
-                       capture_output=True, text=True, timeout=600, env=env)
-    if p.returncode != 0 and "rendering failed" in p.stderr:
-        pytest.skip("no off-screen OpenGL (EGL/OSMesa) on this machine")
-    assert p.returncode == 0, p.stderr[-2000:]
+def test_video_off_screen(deployer, tmp_path):
+    """Frames rendered off-screen (EGL without a display: the package chooses it before MuJoCo
+    loads) and written as an animated GIF, one frame per policy step."""
+    try:
+        rec = deploy.VideoRecorder(deployer.env.mj_model, tmp_path / "v.gif")
+    except RuntimeError as e:
+        pytest.skip(f"no off-screen OpenGL on this machine: {e}")
+    q0 = deployer.env.solve_ik_cpu(np.asarray(deployer.env.config.start_pose))
+    deployer.run_episode(q0, max_steps=3, video=rec)
     from PIL import Image
 
-    img = Image.open(out)
+    img = Image.open(rec.write())
     assert img.n_frames == 3 and img.size == (640, 480)
+    frames = np.stack([np.asarray(f) for f in rec.frames])
+    assert frames.std() > 5.0  # a rendered scene, not a blank image
+    with pytest.raises(ValueError, match=".gif or .mp4"):
+        deploy.VideoRecorder(deployer.env.mj_model, tmp_path / "v.avi")
