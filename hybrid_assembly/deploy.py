@@ -217,6 +217,15 @@ class _View:
     sensordata: jax.Array
 
 
+def _data_view(d: mujoco.MjData, q, qd, sensordata) -> _View:
+    """A native ``MjData``'s kinematics shaped like MJX ``Data`` (3x3 rotation matrices), so the
+    env's own ``measure`` / ``true_pose`` / ``control_tick`` read it unchanged."""
+    return _View(xpos=jnp.asarray(d.xpos), xmat=jnp.asarray(d.xmat.reshape(-1, 3, 3)),
+                 site_xpos=jnp.asarray(d.site_xpos), site_xmat=jnp.asarray(d.site_xmat.reshape(-1, 3, 3)),
+                 xanchor=jnp.asarray(d.xanchor), xaxis=jnp.asarray(d.xaxis), qpos=jnp.asarray(q),
+                 qvel=jnp.asarray(qd), sensordata=jnp.asarray(sensordata))
+
+
 @dataclasses.dataclass
 class EpisodeLog:
     """Per policy step arrays of one deployed episode, plus its summary."""
@@ -310,21 +319,14 @@ class Deployer:
         mujoco.mj_kinematics(m, d)
         sens = np.zeros(self._nsensor)
         sens[self._f:self._f + 3], sens[self._t:self._t + 3] = raw[:3], raw[3:]
-        return _View(xpos=jnp.asarray(d.xpos), xmat=jnp.asarray(d.xmat.reshape(-1, 3, 3)),
-                     site_xpos=jnp.asarray(d.site_xpos), site_xmat=jnp.asarray(d.site_xmat.reshape(-1, 3, 3)),
-                     xanchor=jnp.asarray(d.xanchor), xaxis=jnp.asarray(d.xaxis), qpos=jnp.asarray(q),
-                     qvel=jnp.asarray(qd), sensordata=jnp.asarray(sens))
+        return _data_view(d, q, qd, sens)
 
     def true_pose(self) -> np.ndarray | None:
         """L's true pose in the task frame where the robot is simulated (None on hardware)."""
         if not isinstance(self.robot, MuJoCoRobot):
             return None
-        env, d = self.env, self.robot.data
-        m = env.mj_model
-        tpos, tmat = d.xpos[env._fixture_body], d.xmat[env._fixture_body].reshape(3, 3)
-        sid = m.site("part").id
-        pos, mat = d.site_xpos[sid], d.site_xmat[sid].reshape(3, 3)
-        return np.concatenate([tmat.T @ (pos - tpos), np.asarray(env_lib.spatial.mat_to_euler(jnp.asarray(tmat.T @ mat)))])
+        d = self.robot.data
+        return np.asarray(self.env.true_pose(_data_view(d, d.qpos, d.qvel, d.sensordata)))
 
     # -- one episode -----------------------------------------------------------------
     def run_episode(self, q0: np.ndarray, max_steps: int | None = None, video: VideoRecorder | None = None) -> EpisodeLog:
