@@ -27,11 +27,12 @@ import numpy as np
 from flax import serialization, struct
 
 from hybrid_assembly import configs
+from hybrid_assembly import skill as skill_lib
 from hybrid_assembly.sac import Actor
-from hybrid_assembly.skill import Normalizer, SkillConfig, SkillMLP, SkillPolicy
+from hybrid_assembly.skill import SkillConfig, SkillPolicy
 
 FORMAT = "hybrid-assembly-bundle"
-VERSION = 1
+VERSION = 2
 
 
 class BundleError(ValueError):
@@ -88,8 +89,7 @@ def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, 
     out.mkdir(parents=True, exist_ok=True)
     blob_tree = {"actor": jax.device_get(actor_params), "obs_mean": np.asarray(obs_mean), "obs_std": np.asarray(obs_std)}
     if skill_policy is not None:
-        blob_tree["skill"] = {"params": jax.device_get(skill_policy.params), "mean": np.asarray(skill_policy.norm.mean),
-                              "std": np.asarray(skill_policy.norm.std)}
+        blob_tree["skill"] = skill_lib.to_tree(skill_policy)
     blob = serialization.to_bytes(blob_tree)
     meta = {
         "format": FORMAT, "version": VERSION,
@@ -153,9 +153,7 @@ def load(path: pathlib.Path) -> Bundle:
             scfg = configs.from_dict(SkillConfig, meta["skill"], "bundle.json:skill")
         except (TypeError, ValueError) as e:
             raise BundleError(str(e)) from None
-        net = SkillMLP(scfg.hidden, scfg.dropout)
-        template["skill"] = {"params": net.init(jax.random.PRNGKey(0), jnp.zeros((1, scfg.input_size)))["params"],
-                             "mean": np.zeros(scfg.input_size, np.float32), "std": np.ones(scfg.input_size, np.float32)}
+        template["skill"] = skill_lib.tree_template(scfg)
     try:
         raw = serialization.msgpack_restore(blob)
         tree = serialization.from_state_dict(template, raw)
@@ -168,7 +166,7 @@ def load(path: pathlib.Path) -> Bundle:
     pol = None
     if scfg is not None:
         s = tree["skill"]
-        pol = SkillPolicy(params=s["params"], norm=Normalizer(jnp.asarray(s["mean"]), jnp.asarray(s["std"])), config=scfg)
+        pol = skill_lib.from_tree(s, scfg)
     ref = None if meta.get("reference") is None else jnp.asarray(meta["reference"], jnp.float32)
     b = Bundle(actor_params=tree["actor"], obs_mean=jnp.asarray(tree["obs_mean"]), obs_std=jnp.asarray(tree["obs_std"]),
                skill=pol, reference=ref, meta=meta)

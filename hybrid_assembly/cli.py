@@ -20,6 +20,7 @@ Commands (``hybrid-assembly GROUP COMMAND --help`` for the flags of each)::
     hybrid-assembly experiment result1   Result 1: P-9/14/19/24, CL vs vanilla RL, learning curves
     hybrid-assembly experiment result2   Result 2: HGCIL/GCBC/BC/recorded + SAC, learning curves
     hybrid-assembly experiment result3   the paper's Result 3: HGCIL vs GCBC vs BC, tables and figures
+    hybrid-assembly experiment baselines policy-free baselines: constant actions under each framework
 """
 
 from __future__ import annotations
@@ -278,6 +279,38 @@ class ExperimentResult3:
     """Folder of demonstrations."""
     seed: int = 0
     """Seed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentBaselines:
+    """Policy-free baselines: constant P-14 actions under each trajectory framework, no learning."""
+
+    out: pathlib.Path = pathlib.Path("runs/baselines")
+    """Output folder (baselines.csv, baselines.md, baselines.png, config.json)."""
+    starts: int = 32
+    """Start poses from the paper's distribution (the trainer's evaluation starts for --seed)."""
+    frameworks: tuple[Literal["hgcil", "gcbc", "bc", "recorded", "vanilla"], ...] = ("hgcil", "vanilla", "recorded")
+    """Trajectory frameworks to roll the constant actions out under."""
+    preset: Literal["tiny", "cpu", "paper", "gpu"] = "cpu"
+    """Training preset whose env and skill settings are used."""
+    seed: int = 0
+    """Seed (start poses, skill training)."""
+    skill: pathlib.Path | None = None
+    """A trained HGCIL skill folder (default: train one as `train` does)."""
+    set: tuple[str, ...] = ()
+    """Any TrainConfig field as FIELD=VALUE (e.g. env.scene.collisions=false env.scene.clearance=0.0008)."""
+
+
+def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
+    from experiments import baselines
+    from hybrid_assembly import configs, train
+
+    ov = {"seed": a.seed, **configs.parse_assignments(a.set)}
+    cfg = train.make_config(a.preset, ov)
+    if a.starts < 1:
+        raise ValueError(f"--starts must be >= 1, got {a.starts}")
+    baselines.main(a.out, cfg, a.frameworks, a.starts, skills={"hgcil": str(a.skill)} if a.skill else None)
+    return 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -709,6 +742,7 @@ COMMANDS = {
     ("experiment", "result1"): (ExperimentResult1, cmd_experiment_result1),
     ("experiment", "result2"): (ExperimentResult2, cmd_experiment_result2),
     ("experiment", "result3"): (ExperimentResult3, cmd_experiment_result3),
+    ("experiment", "baselines"): (ExperimentBaselines, cmd_experiment_baselines),
 }
 
 

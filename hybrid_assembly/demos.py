@@ -81,7 +81,7 @@ def human_targets(p0: np.ndarray, rng: np.random.Generator, dt: float, min_dwell
         speeds.append(0.02); kinds.append("free")
     # A slightly wrong insertion angle, then fixed.
     if rng.random() < 0.6:
-        wps.append(pose(-8 * MM, rng.uniform(13.5, 16) * MM, rng.uniform(0.0, 0.03)))
+        wps.append(pose(-15 * MM, rng.uniform(13.5, 16) * MM, rng.uniform(0.0, 0.03)))
         speeds.append(0.02); kinds.append("free")
     base = scripted.INSERTION_WAYPOINTS
     for i, (x, z, t) in enumerate(base):

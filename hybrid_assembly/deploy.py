@@ -2,7 +2,7 @@
 
 The wrapper runs the *same* ``jnp`` functions as training, jitted for the CPU: the
 framework's target rule (:func:`hybrid_assembly.guidance.next_target`), the observation
-(``LInsertion._obs``), the actor (:meth:`hybrid_assembly.bundle.Bundle.act`) and the 2 ms
+(``LInsertion.observe``), the actor (:meth:`hybrid_assembly.bundle.Bundle.act`) and the 2 ms
 controller tick with IK and fail-safe (:meth:`LInsertion.control_tick`). Kinematics come
 from native MuJoCo forward kinematics of the robot's joint readings (on hardware, the same
 model is the robot's FK); as in training, each tick sees kinematics one 2 ms cycle old.
@@ -279,13 +279,10 @@ class Deployer:
         env = self.env
         cfg = env.config
 
-        def policy_step(view, ctrl, q_target, stopped, target, last_action, step, ft_zero):
+        def policy_step(view, target, last_action, step, ft_zero, wrench):
             meas = env.measure(view, ft_zero, jnp.zeros(6), jnp.zeros(6))
             target = guidance.next_target(fw, pol, ref, n, lead, step, meas.p, target)
-            ps = env_lib.LInsertionState(data=None, ctrl=ctrl, target=target, q_target=q_target, ft_zero=ft_zero,
-                                         ft_bias=jnp.zeros(6), rng=None, step=step, last_action=last_action,
-                                         stopped=stopped)
-            obs = env._obs(ps, meas)
+            obs = env.observe(target, meas.p, wrench, meas.p_dot, step, last_action)
             action = jnp.clip(b.act(obs), -1.0, 1.0)
             gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
             return obs, action, gains, target, meas
@@ -356,14 +353,17 @@ class Deployer:
         logs = {k: [] for k in ("pose", "pose_error", "wrench", "target", "kp_pos", "kp_force", "s", "failsafe", "obs",
                                 "action", "p_cmd")}
         sent, peak_f, peak_t, outcome, success_step = [], 0.0, 0.0, "timeout", None
+        w_mean = meas0.wrench  # the step-mean wrench the observation carries (env.step averages likewise)
         for step in range(steps):
-            obs, action, gains, target, meas = self._policy_step(view, ctrl, q_target, stopped, target, last_action,
-                                                                 jnp.asarray(step, jnp.int32), ft_zero)
+            obs, action, gains, target, meas = self._policy_step(view, target, last_action, jnp.asarray(step, jnp.int32),
+                                                                 ft_zero, w_mean)
             code = 0
+            w_sum = np.zeros(6)
             for _ in range(cfg.n_substeps):
                 out = self._tick(view, ctrl, q_target, stopped, gains, target, ft_zero)
                 ctrl, stopped = out.ctrl, out.stopped
                 w = np.asarray(out.wrench)
+                w_sum += w
                 f_n, t_n = float(np.linalg.norm(w[:3])), float(np.linalg.norm(w[3:]))
                 peak_f, peak_t = max(peak_f, f_n), max(peak_t, t_n)
                 code |= (0 if bool(out.ik_ok) else 1) | (2 if bool(out.jvel_limited) else 0) | (4 if bool(out.violated) else 0)
@@ -384,6 +384,7 @@ class Deployer:
                 q, qd = robot.read_joints()
                 view = self._view(q_fk, q, qd, self._raw_sensor(robot.read_wrench(), q))
             last_action = action
+            w_mean = jnp.asarray(w_sum / cfg.n_substeps, jnp.float32)
             if video is not None and isinstance(robot, MuJoCoRobot):
                 video.capture(robot.data)
             p_e = np.asarray(env_lib.spatial.pose_error(target, meas.p))

@@ -134,3 +134,25 @@ def trial_stats(log: dict, demo_poses: list[np.ndarray], threshold: float = 0.9)
         dev[b] = d.mean()
     return TrialStats(final_score=final, reached=(scores > threshold).any(1), steps=end + 1, path_length=path_len,
                       deviation=dev, poses=poses, starts=log["start"])
+
+
+def subgoal_chain(policy: skill.SkillPolicy, p0, phases: int = 10, p_h=None) -> np.ndarray:
+    """HGCIL's sub-goal chain under perfect tracking: ``[p0, pi_s(p0), pi_s(pi_s(p0)), ...]``
+    (``phases + 1`` poses, [phases + 1, 6]); each phase reaches its sub-goal before the next one
+    is set, so the part moves along the straight segments between consecutive entries."""
+    p_h = jnp.zeros(6) if p_h is None else jnp.asarray(p_h, jnp.float32)
+    step = jax.jit(lambda p: policy(p, p_h))
+    chain = [np.asarray(p0, np.float32)]
+    for _ in range(phases):
+        chain.append(np.asarray(step(jnp.asarray(chain[-1], jnp.float32))))
+    return np.stack(chain)
+
+
+def chain_clearance(env: env_lib.LInsertion, chain: np.ndarray, samples_per_move: int = 25) -> np.ndarray:
+    """Smallest part-fixture signed distance [m] along each straight move of ``chain`` (one per
+    move; ``inf`` where nothing is within contact range), placed by exact IK on the compiled
+    model (:func:`hybrid_assembly.scripted.kinematic_min_distance`)."""
+    from hybrid_assembly import scripted
+
+    return np.array([scripted.kinematic_min_distance(env, chain[i:i + 2], samples_per_move)
+                     for i in range(len(chain) - 1)])

@@ -62,7 +62,7 @@ def _skill_digest(pol: skill.SkillPolicy | None) -> str:
     if pol is None:
         return "none"
     h = hashlib.sha256()
-    for leaf in jax.tree_util.tree_leaves((pol.params, pol.norm)):
+    for leaf in jax.tree_util.tree_leaves((pol.params, pol.norm, pol.out)):
         h.update(np.ascontiguousarray(np.asarray(leaf, np.float32)).tobytes())
     return h.hexdigest()[:16]
 

@@ -81,6 +81,11 @@ class SACConfig:
     """Entropy target of eq. 18; ``None`` means ``-action_size``."""
     reward_scale: float = 1.0
     """Multiplier on rewards in the soft Q target."""
+    actor_init_scale: float = 1.0
+    """Multiplier on the actor's output layer at initialisation (its bias is zeroed). A small
+    value starts the policy's mean at action 0 everywhere, e.g. a controller's base gains."""
+    actor_init_log_std: float = 0.0
+    """Initial bias of the actor's log-std outputs (0: std 1 before the tanh)."""
 
     def entropy_target(self, action_size: int) -> float:
         """The effective target entropy (``-action_size`` unless set)."""
@@ -299,6 +304,12 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SA
     k_actor, k_critic = jax.random.split(key)
     obs, act = jnp.zeros((obs_size,)), jnp.zeros((action_size,))
     actor_params = actor.init(k_actor, obs)
+    if config.actor_init_scale != 1.0 or config.actor_init_log_std != 0.0:
+        last = f"Dense_{len(tuple(config.hidden))}"
+        layer = actor_params["params"][last]
+        bias = jnp.concatenate([jnp.zeros(action_size), jnp.full(action_size, config.actor_init_log_std)])
+        actor_params = {"params": {**actor_params["params"], last: {
+            "kernel": layer["kernel"] * config.actor_init_scale, "bias": bias.astype(layer["bias"].dtype)}}}
     critic_params = critic.init(k_critic, obs, act)
     log_alpha = jnp.asarray(math.log(config.init_alpha), jnp.float32)
     actor_opt, critic_opt, alpha_opt = _optimizers(config)

@@ -17,7 +17,9 @@ with batch 256 and a learning rate decaying from 1e-3. Demonstrations are resamp
 policy rate (20 Hz) first, so "next pose" is 50 ms ahead and the windows are in policy steps.
 
 Training is one jitted ``lax.scan`` per evaluation chunk; the validation loss on the
-held-out demonstrations picks the best parameters.
+held-out demonstrations picks the best parameters. The loss is the squared error of each
+pose coordinate divided by the spread (std) of its targets, so millimetres of position count
+as much as hundredths of a radian.
 """
 
 from __future__ import annotations
@@ -117,12 +119,15 @@ class SkillPolicy:
 
     params: dict
     norm: Normalizer
+    """Input statistics."""
+    out: Normalizer
+    """Target statistics: the network's last layer is read in these units (see :func:`train`)."""
     config: SkillConfig = struct.field(pytree_node=False)
 
     def apply(self, x: jnp.ndarray) -> jnp.ndarray:
-        """Raw network output for inputs ``x`` ([..., input_size])."""
+        """The predicted pose for inputs ``x`` ([..., input_size])."""
         net = SkillMLP(self.config.hidden, self.config.dropout)
-        return net.apply({"params": self.params}, self.norm(x))
+        return self.out.mean + self.out.std * net.apply({"params": self.params}, self.norm(x))
 
     def __call__(self, p: jnp.ndarray, p_h: jnp.ndarray) -> jnp.ndarray:
         """Target pose for current pose ``p`` and goal ``p_h`` (sub-goal or next pose)."""
@@ -159,10 +164,16 @@ def train(cfg: SkillConfig, train_demos, val_demos, log: Callable[[str], None] =
     poses = jnp.asarray(poses)
     key = jax.random.PRNGKey(cfg.seed)
     k_norm, k_val, k_init, k_train = jax.random.split(key, 4)
-    x_big, _ = sample(k_norm, poses, 65536)
+    x_big, y_big = sample(k_norm, poses, 65536)
     # The std is floored: coordinates that barely vary in the demos (y, phi, psi) would
     # otherwise turn the tiny deviations of execution into huge normalised inputs.
     norm = Normalizer(mean=jnp.mean(x_big, 0), std=jnp.maximum(jnp.std(x_big, 0), cfg.std_floor))
+    # The policy outputs a pose (a plain regression, no squashing), read off the last layer in
+    # units of the targets' spread: the loss is then the squared error of each coordinate over
+    # its spread. A plain sum of squares in metres and radians lets the angles (errors of
+    # 1e-2 rad) drown the positions (errors of 1e-3 m), and the fit ends millimetres from the
+    # seat, outside the success tolerance.
+    out = Normalizer(mean=jnp.mean(y_big, 0), std=jnp.maximum(jnp.std(y_big, 0), cfg.std_floor))
     if val_demos:
         vposes, vlengths = prepare(val_demos, cfg.policy_dt)
         vx, vy = relabel.make_method_sampler(cfg.method, vlengths, cfg.ws_frac, cfg.wm_frac)(
@@ -179,7 +190,7 @@ def train(cfg: SkillConfig, train_demos, val_demos, log: Callable[[str], None] =
 
     def loss_fn(params, x, y, dkey, train_mode):
         pred = net.apply({"params": params}, norm(x), train=train_mode, rngs={"dropout": dkey})
-        return jnp.mean(jnp.sum((pred - y) ** 2, axis=-1))
+        return jnp.mean(jnp.sum((pred - out(y)) ** 2, axis=-1))
 
     def sgd_step(state: TrainState, _):
         key, ks, kd = jax.random.split(state.key, 3)
@@ -212,16 +223,16 @@ def train(cfg: SkillConfig, train_demos, val_demos, log: Callable[[str], None] =
             f"({history['wall_s'][-1]:.0f} s){mark}")
     history["best_val_loss"] = best_val
     history["dataset_size"] = relabel.method_dataset_size(cfg.method, lengths, cfg.ws_frac)
-    return SkillPolicy(params=best_params, norm=norm, config=cfg), history
+    return SkillPolicy(params=best_params, norm=norm, out=out, config=cfg), history
 
 
 def save(policy: SkillPolicy, out: pathlib.Path, history: dict | None = None) -> pathlib.Path:
     """Write ``skill.msgpack`` (params + normaliser) and ``config.json`` to ``out``."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    blob = serialization.to_bytes({"params": policy.params, "mean": policy.norm.mean, "std": policy.norm.std})
+    blob = serialization.to_bytes(to_tree(policy))
     (out / "skill.msgpack").write_bytes(blob)
-    meta = {"format": "hybrid-assembly-skill", "version": 1, "config": dataclasses.asdict(policy.config)}
+    meta = {"format": "hybrid-assembly-skill", "version": FORMAT_VERSION, "config": dataclasses.asdict(policy.config)}
     if history is not None:
         meta["history"] = history
     (out / "config.json").write_text(json.dumps(meta, indent=1))
@@ -238,6 +249,9 @@ def load(path: pathlib.Path) -> SkillPolicy:
     meta = json.loads(cfg_file.read_text())
     if meta.get("format") != "hybrid-assembly-skill":
         raise ValueError(f"{cfg_file} is not a hybrid-assembly skill policy")
+    if meta.get("version") != FORMAT_VERSION:
+        raise ValueError(f"{cfg_file}: skill format version {meta.get('version')}, this release reads "
+                         f"{FORMAT_VERSION}; retrain it with `hybrid-assembly skill train`")
     c = meta["config"]
     known = {f.name for f in dataclasses.fields(SkillConfig)}
     unknown = sorted(set(c) - known)
@@ -245,11 +259,32 @@ def load(path: pathlib.Path) -> SkillPolicy:
         raise ValueError(f"{cfg_file}: unknown skill config fields {unknown}")
     c["hidden"] = tuple(c["hidden"])
     cfg = SkillConfig(**c)
+    return from_tree(serialization.from_bytes(tree_template(cfg), blob_file.read_bytes()), cfg)
+
+
+FORMAT_VERSION = 2
+"""Version of the saved skill format (2: the target statistics ``out_mean``/``out_std``)."""
+
+
+def to_tree(policy: SkillPolicy) -> dict:
+    """The policy's arrays as a plain dict (what ``skill.msgpack`` and bundles store)."""
+    return {"params": jax.device_get(policy.params), "mean": np.asarray(policy.norm.mean),
+            "std": np.asarray(policy.norm.std), "out_mean": np.asarray(policy.out.mean),
+            "out_std": np.asarray(policy.out.std)}
+
+
+def tree_template(cfg: SkillConfig) -> dict:
+    """A dict shaped like :func:`to_tree`'s for ``cfg`` (to restore into)."""
     net = SkillMLP(cfg.hidden, cfg.dropout)
-    template = {"params": net.init(jax.random.PRNGKey(0), jnp.zeros((1, cfg.input_size)))["params"],
-                "mean": jnp.zeros(cfg.input_size), "std": jnp.ones(cfg.input_size)}
-    state = serialization.from_bytes(template, blob_file.read_bytes())
-    return SkillPolicy(params=state["params"], norm=Normalizer(state["mean"], state["std"]), config=cfg)
+    return {"params": net.init(jax.random.PRNGKey(0), jnp.zeros((1, cfg.input_size)))["params"],
+            "mean": np.zeros(cfg.input_size, np.float32), "std": np.ones(cfg.input_size, np.float32),
+            "out_mean": np.zeros(6, np.float32), "out_std": np.ones(6, np.float32)}
+
+
+def from_tree(tree: dict, cfg: SkillConfig) -> SkillPolicy:
+    """The policy from a :func:`to_tree` dict."""
+    return SkillPolicy(params=tree["params"], norm=Normalizer(jnp.asarray(tree["mean"]), jnp.asarray(tree["std"])),
+                       out=Normalizer(jnp.asarray(tree["out_mean"]), jnp.asarray(tree["out_std"])), config=cfg)
 
 
 def plot_history(history: dict, path: pathlib.Path, method: str) -> None:
@@ -263,7 +298,7 @@ def plot_history(history: dict, path: pathlib.Path, method: str) -> None:
     ax.semilogy(history["step"], history["train_loss"], label="train (dropout on)")
     ax.semilogy(history["step"], history["val_loss"], label="validation")
     ax.set_xlabel("gradient step")
-    ax.set_ylabel("squared error [m^2 + rad^2]")
+    ax.set_ylabel("squared error / target spread^2")
     ax.set_title(f"{method} skill policy")
     ax.grid(alpha=0.3)
     ax.legend()

@@ -34,7 +34,7 @@ from jax.sharding import PartitionSpec as P
 
 import envs
 from envs.l_insertion import env as env_lib
-from hybrid_assembly import demos_io, guidance, paths, replay, sac, skill
+from hybrid_assembly import demos_io, guidance, paths, replay, rollout, sac, skill
 from hybrid_assembly.replay import Transition
 
 
@@ -69,7 +69,9 @@ class TrainConfig:
     updates_per_step: int = 4
     """SAC gradient steps per training step."""
     learning_starts: int = 2_000
-    """Env steps per seed with uniform random actions before learning starts."""
+    """Env steps per seed before the first gradient step."""
+    random_warmup: bool = True
+    """Act uniformly at random until ``learning_starts`` (else with the initial policy)."""
     replay_capacity: int = 100_000
     """Replay slots per seed."""
     normalize_obs: bool = True
@@ -199,13 +201,15 @@ EVAL_KEYS = ("return", "success", "time_to_insert", "peak_force", "max_peak_forc
              "jvel_limited", "episode_steps")
 
 
+def eval_keys(seed, n: int) -> jax.Array:
+    """Reset keys of the ``n`` fixed evaluation starts of seed ``seed`` (the same at every
+    evaluation, and for the policy-free baselines of ``experiments/baselines.py``)."""
+    return jax.random.split(jax.random.PRNGKey(seed + 1_000_003), n)
+
+
 def build_env(cfg: TrainConfig, policy: skill.SkillPolicy | None, reference: np.ndarray | None) -> guidance.GuidedEnv:
     base = envs.load("l_insertion", config=cfg.env)
     return guidance.GuidedEnv(base, cfg.framework, policy=policy, reference=reference, subgoal_every=cfg.subgoal_every)
-
-
-def _where_done(done, a, b):
-    return jax.tree.map(lambda x, y: jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y), a, b)
 
 
 class Trainer(NamedTuple):
@@ -257,7 +261,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
             key=k_run,
             env_steps=jnp.zeros((), jnp.int32),
             epoch=jnp.zeros((), jnp.int32),
-            eval_keys=jax.random.split(jax.random.PRNGKey(seed + 1_000_003), cfg.eval_envs),
+            eval_keys=eval_keys(seed, cfg.eval_envs),
         )
 
     def update_fn(sac_state, buffer, stats, key):
@@ -274,7 +278,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         obs = ts.env_state.obs
         a_pol = sac.select_action(ts.sac.actor_params, normalize(stats_of(ts), obs), k_act)
         a_rand = jax.random.uniform(k_rand, (n, act_size), minval=-1.0, maxval=1.0)
-        action = jnp.where(ts.env_steps < cfg.learning_starts, a_rand, a_pol)
+        action = jnp.where(cfg.random_warmup & (ts.env_steps < cfg.learning_starts), a_rand, a_pol)
         nxt = v_step(ts.env_state, action)
         m = nxt.metrics
         terminal = (m["success"] > 0) | nxt.pipeline_state.stopped | (m["nan"] > 0)
@@ -287,7 +291,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         ep = {"episodes": jnp.sum(done), "return_sum": jnp.sum(jnp.where(done, ep_ret, 0.0)),
               "successes": jnp.sum(done & (m["success"] > 0)),
               "force_violations": jnp.sum(done & (m["force_violation"] > 0))}
-        env_state = _where_done(done, pool, nxt)
+        env_state = rollout.where_done(done, pool, nxt)
         env_steps = ts.env_steps + n
         ts = ts.replace(buffer=buffer, obs_stats=obs_stats, env_state=env_state, ep_return=jnp.where(done, 0.0, ep_ret),
                         key=key, env_steps=env_steps)
@@ -319,37 +323,13 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         return ts.replace(epoch=ts.epoch + 1), out
 
     def evaluate_one(ts: TrainState):
-        state = v_reset(ts.eval_keys)
-        e = cfg.eval_envs
-        zeros_f, zeros_b = jnp.zeros(e), jnp.zeros(e, bool)
         params, stats = ts.sac.actor_params, stats_of(ts)
 
-        def cond(c):
-            return (c[-1] < ep_len) & ~jnp.all(c[1])
+        def act(state):
+            return sac.select_action(params, normalize(stats, state.obs), jax.random.PRNGKey(0), deterministic=True)
 
-        def body(c):
-            state, done, ret, succ, fv, steps, peak, n_ik, n_v, i = c
-            a = sac.select_action(params, normalize(stats, state.obs), jax.random.PRNGKey(0), deterministic=True)
-            nxt = v_step(state, a)
-            m = nxt.metrics
-            live = ~done
-            ret = ret + jnp.where(live, nxt.reward, 0.0)
-            succ = succ | (live & (m["success"] > 0))
-            fv = fv | (live & (m["force_violation"] > 0))
-            steps = steps + live
-            peak = jnp.maximum(peak, jnp.where(live, m["peak_force"], 0.0))
-            n_ik = n_ik + jnp.where(live, m["ik_fail"], 0.0)
-            n_v = n_v + jnp.where(live, m["jvel_limited"], 0.0)
-            nxt = _where_done(done, state, nxt)
-            done = done | (nxt.done > 0)
-            return nxt, done, ret, succ, fv, steps, peak, n_ik, n_v, i + 1
-
-        c = (state, zeros_b, zeros_f, zeros_b, zeros_b, zeros_f, zeros_f, zeros_f, zeros_f, jnp.zeros((), jnp.int32))
-        _, _, ret, succ, fv, steps, peak, n_ik, n_v, _ = jax.lax.while_loop(cond, body, c)
-        t_ins = jnp.sum(jnp.where(succ, steps, 0.0)) / jnp.maximum(jnp.sum(succ), 1) * genv.dt
-        return {"return": jnp.mean(ret), "success": jnp.mean(succ), "time_to_insert": jnp.where(jnp.any(succ), t_ins, jnp.nan),
-                "peak_force": jnp.mean(peak), "max_peak_force": jnp.max(peak), "force_violation": jnp.mean(fv),
-                "ik_fail": jnp.mean(n_ik), "jvel_limited": jnp.mean(n_v), "episode_steps": jnp.mean(steps)}
+        res = rollout.run_episodes(v_step, act, v_reset(ts.eval_keys), ep_len)
+        return rollout.summarize(res, genv.dt)
 
     mesh = make_mesh(n, num_devices)
     seeds = jnp.arange(cfg.seed, cfg.seed + cfg.num_seeds, dtype=jnp.int32)

@@ -30,7 +30,7 @@ def test_overrides_are_checked():
 def test_action_and_observation_sizes(name, size):
     e = envs.load("l_insertion", config_overrides={"action_space": name})
     assert e.action_size == size
-    assert e.observation_size == 18 + size
+    assert e.observation_size == 25 + size
 
 
 def test_default_is_p14_and_rates(env):
@@ -63,7 +63,9 @@ def test_step_metrics_and_no_recompile(env, jit_env):
     assert step._cache_size() == n  # a second step does not recompile
     for k in ("r_pose", "r_force", "r_gamma", "success", "force_violation", "ik_fail", "jvel_limited", "peak_force"):
         assert k in s.metrics
-    np.testing.assert_allclose(s.reward, s.metrics["r_pose"] + s.metrics["r_force"] + s.metrics["r_gamma"], rtol=1e-5)
+    rc = env.config.reward
+    dense = s.metrics["r_pose"] + s.metrics["r_force"] - (rc.w1 + rc.w2)
+    np.testing.assert_allclose(s.reward, rc.scale(env.config.episode_length) * dense + s.metrics["r_gamma"], rtol=1e-5)
     assert np.isfinite(np.asarray(s.obs)).all() and s.obs.shape == (env.observation_size,)
     assert int(s.pipeline_state.step) == 3
 
@@ -100,3 +102,25 @@ def test_start_pose_distribution():
     dev = np.abs(p - np.asarray(e.config.start_pose))
     assert (dev[:, [0, 2]] <= 0.010 + 1e-4).all() and (dev[:, 4] <= np.deg2rad(6) + 1e-3).all()
     assert dev[:, [0, 2, 4]].std(axis=0).min() > 0  # really random
+
+
+def test_force_loop_backs_off_from_a_wall(env, jit_env):
+    """Regression: the force loop once had the wrong sign and drove a pressed part harder into
+    the fixture (100 N within a second). Press the leg onto the ridge under position control,
+    then hand every axis to the force loop: the contact force must fall, not grow."""
+    reset, step = jit_env
+    s = reset(jax.random.PRNGKey(0))
+    p0 = np.asarray(measure_state(env, s).p)
+    s = set_target(s, jnp.asarray(p0 + np.array([0, 0, -0.045, 0, 0, 0]), jnp.float32))  # below the ridge top
+    a_pos = action_spaces.nominal_action(env.action_space, s=1.0)
+    for _ in range(40):
+        s = step(s, a_pos)
+    w = np.asarray(measure_state(env, s).wrench)
+    assert w[2] < -3.0  # pressing down: the part's force on the fixture points down
+    assert np.linalg.norm(w[:3]) < env.config.failsafe.force_limit and not bool(s.done)  # the lead cap bounds it
+    a_force = action_spaces.nominal_action(env.action_space, s=0.0)
+    for _ in range(10):
+        s = step(s, a_force)
+    w2 = np.asarray(measure_state(env, s).wrench)
+    assert np.linalg.norm(w2[:3]) < 0.2 * np.linalg.norm(w[:3]), (w, w2)
+    assert not bool(s.done)

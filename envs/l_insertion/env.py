@@ -4,16 +4,24 @@ Rates are the real robot's: the policy acts at 20 Hz, the parallel position/forc
 and the physics run at 500 Hz (``n_substeps = 25`` controller ticks per policy step, one 2 ms
 physics step per tick), the ticks inside ``lax.scan``.
 
-Observation (``observation_size = 18 + action_size``), all in the task frame:
+Observation (``observation_size = 25 + action_size``), all in the task frame:
 
-=========  ======================================  ===========================
-slice      quantity                                normalised by
-=========  ======================================  ===========================
-0:6        pose error p_e = p_l - p                ``reward.p_max``
-6:12       wrench f on the part (F/T sensor)       ``reward.f_max``
-12:18      part twist p_dot                        ``obs_vel_scale``
-18:        last action                             (already in [-1, 1])
-=========  ======================================  ===========================
+=========  ================================================  ===========================
+slice      quantity                                          normalised by
+=========  ================================================  ===========================
+0:6        pose error p_e = p_l - p to the tracking target   ``reward.p_max``
+6:12       contact wrench f, mean over the last step's ticks  ``reward.f_max``
+12:18      part twist p_dot                                  ``obs_vel_scale``
+18:24      pose relative to the goal, p - p_h                ``reward.p_max``
+24         phase t / episode_length                          (in [0, 1])
+25:        last action                                       (already in [-1, 1])
+=========  ================================================  ===========================
+
+The paper's observation is the first three blocks and the last action. The goal-relative pose
+and the phase are ours: the reward's success bonus grows with the time left (see
+:mod:`hybrid_assembly.reward`), so the value of a state depends on the time, and the wrench
+block averages the 25 readings of a policy step (one 2 ms reading carries the sensor's full
+noise, 1 N per reading).
 
 The tracking target ``p_l`` lives in the state (``state.pipeline_state.target``); it is the
 goal ``p_h = 0`` after reset and can be set with :func:`set_target` (the skill level's
@@ -131,6 +139,7 @@ class LInsertionState:
     step: jnp.ndarray  # int32 policy steps since reset
     last_action: jnp.ndarray
     stopped: jnp.ndarray  # bool: the force fail-safe stopped the arm
+    wrench: jnp.ndarray  # (6,) mean measured contact wrench over the last policy step's ticks
 
 
 @struct.dataclass
@@ -159,7 +168,7 @@ class TickOutput:
     p: jnp.ndarray  # measured pose (task frame)
 
 
-METRIC_KEYS = ("r_pose", "r_force", "r_gamma", "success", "force_violation", "ik_fail", "jvel_limited",
+METRIC_KEYS = ("r_pose", "r_force", "r_gamma", "r_motion", "success", "force_violation", "ik_fail", "jvel_limited",
                "peak_force", "pos_error", "rot_error", "nan")
 
 
@@ -248,9 +257,12 @@ class LInsertion(brax_base.Env):
         The pose is the robot's belief: forward kinematics of the nominal grasp (site
         ``part_nominal``), as on the real robot.
 
-        The wrench is what the environment exerts on the part, about the part frame's origin:
+        The wrench is the contact wrench the part exerts on its environment (the paper's
+        ``f``, whose reference ``f_g`` is the force to apply), about the part frame's origin:
         the flange sensor reading, zeroed against ``ft_zero``, rotated into the task frame,
-        plus ``ft_bias`` and ``noise``.
+        plus ``ft_bias`` and ``noise``. Pressing the part down onto the floor reads
+        ``f_z < 0``; the force loop ``K_p^f (f_g - f)`` then moves it up, away from the
+        contact (a negative feedback loop).
         """
         tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
         pos, mat = d.site_xpos[self._part_site], d.site_xmat[self._part_site]
@@ -261,10 +273,12 @@ class LInsertion(brax_base.Env):
         raw = jnp.concatenate([d.sensordata[self._force_adr:self._force_adr + 3],
                                d.sensordata[self._torque_adr:self._torque_adr + 3]]) - ft_zero
         smat = d.site_xmat[self._flange_site]
-        # The sensor gives the force the wrist exerts on the tool; the environment's force on
-        # the part is its negative (tool quasi-static).
-        f_w = -(smat @ raw[:3])
-        tau_flange_w = -(smat @ raw[3:])
+        # The sensor gives the force the wrist exerts on the tool. With the tool quasi-static,
+        # the environment's force on the part is its negative, and the part's force on the
+        # environment (what the controller regulates) is the reading itself, moved from the
+        # flange to the part frame's origin.
+        f_w = smat @ raw[:3]
+        tau_flange_w = smat @ raw[3:]
         tau_w = tau_flange_w + jnp.cross(d.site_xpos[self._flange_site] - pos, f_w)
         wrench = jnp.concatenate([tmat.T @ f_w, tmat.T @ tau_w]) + ft_bias + noise
         return Measurement(p=p, p_dot=p_dot, wrench=wrench, jac=jac, pos=pos, mat=mat)
@@ -305,6 +319,7 @@ class LInsertion(brax_base.Env):
         ft_bias = jax.random.uniform(k_bias, (6,), minval=-bias_half, maxval=bias_half)
         meas = self.measure(d, ft_zero, ft_bias, self._noise(k_noise))
         ps = LInsertionState(
+            wrench=meas.wrench,
             data=d,
             ctrl=controller.init_state(meas.p),
             target=jnp.zeros(6),
@@ -316,19 +331,24 @@ class LInsertion(brax_base.Env):
             last_action=jnp.zeros(self.action_size),
             stopped=jnp.zeros((), bool),
         )
-        obs = self._obs(ps, meas)
+        obs = self.observe(ps.target, meas.p, ps.wrench, meas.p_dot, ps.step, ps.last_action)
         metrics = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
         return brax_base.State(pipeline_state=ps, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                                metrics=metrics, info={})
 
-    def _obs(self, ps: LInsertionState, meas: Measurement) -> jnp.ndarray:
+    def observe(self, target, p, wrench, p_dot, step, last_action) -> jnp.ndarray:
+        """The policy's observation (layout in the module doc) from what a robot has: the
+        tracking target, the measured pose, the step's mean wrench, the twist, the policy
+        step count and the last action. Training and the deployment wrapper both call it."""
         cfg = self._config
-        p_e = spatial.pose_error(ps.target, meas.p)
+        p_max = jnp.asarray(cfg.reward.p_max)
         obs = jnp.concatenate([
-            p_e / jnp.asarray(cfg.reward.p_max),
-            meas.wrench / jnp.asarray(cfg.reward.f_max),
-            meas.p_dot / jnp.asarray(cfg.obs_vel_scale),
-            ps.last_action,
+            spatial.pose_error(target, p) / p_max,
+            wrench / jnp.asarray(cfg.reward.f_max),
+            p_dot / jnp.asarray(cfg.obs_vel_scale),
+            spatial.pose_error(p, jnp.zeros(6)) / p_max,
+            jnp.asarray(step, jnp.float32)[None] / cfg.episode_length,
+            last_action,
         ])
         return jnp.nan_to_num(obs, nan=0.0, posinf=10.0, neginf=-10.0)
 
@@ -385,42 +405,43 @@ class LInsertion(brax_base.Env):
         action = jnp.clip(action, -1.0, 1.0)
         gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
         f_goal = jnp.asarray(cfg.f_goal)
-        rng, k_ticks, k_obs = jax.random.split(ps.rng, 3)
+        rng, k_ticks = jax.random.split(ps.rng)
         keys = jax.random.split(k_ticks, cfg.n_substeps)
 
         def tick(carry, key):
-            d, ctrl, q_t, stopped, n_ik, n_v, peak = carry
+            d, ctrl, q_t, stopped, n_ik, n_v, peak, f_sum = carry
             out = self.control_tick(d, ctrl, q_t, stopped, gains, ps.target, ps.ft_zero, ps.ft_bias, self._noise(key))
             d = mjx.step(sys, d.replace(ctrl=out.q_target))
             peak = jnp.maximum(peak, jnp.linalg.norm(out.wrench[:3]))
-            return (d, out.ctrl, out.q_target, out.stopped, n_ik + (~out.ik_ok), n_v + out.jvel_limited, peak), None
+            return (d, out.ctrl, out.q_target, out.stopped, n_ik + (~out.ik_ok), n_v + out.jvel_limited, peak,
+                    f_sum + out.wrench), None
 
         init = (ps.data, ps.ctrl, ps.q_target, ps.stopped, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
-                jnp.zeros(()))
-        (d, ctrl, q_t, stopped, n_ik, n_v, peak), _ = jax.lax.scan(tick, init, keys)
+                jnp.zeros(()), jnp.zeros(6))
+        (d, ctrl, q_t, stopped, n_ik, n_v, peak, f_sum), _ = jax.lax.scan(tick, init, keys)
 
         ps = ps.replace(data=d, ctrl=ctrl, q_target=q_t, rng=rng, step=ps.step + 1, last_action=action,
-                        stopped=stopped)
-        meas = self.measure(d, ps.ft_zero, ps.ft_bias, self._noise(k_obs))
+                        stopped=stopped, wrench=f_sum / cfg.n_substeps)
+        meas = self.measure(d, ps.ft_zero, ps.ft_bias, jnp.zeros(6))
         goal_err = spatial.pose_error(jnp.zeros(6), self.true_pose(d))
         pos_err = jnp.linalg.norm(goal_err[:3])
         rot_err = jnp.linalg.norm(goal_err[3:])
         nan = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
         force_violation = stopped & ~state.pipeline_state.stopped
         success = (pos_err < cfg.goal_tol_pos) & (rot_err < cfg.goal_tol_rot) & ~stopped & ~nan
-        terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, meas.p), f_goal - meas.wrench,
-                                    success, force_violation)
+        terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, meas.p), f_goal - ps.wrench,
+                                    success, force_violation, ps.step, cfg.episode_length, action[:6])
         done = success | stopped | nan | (ps.step >= cfg.episode_length)
         r = jnp.where(nan, 0.0, terms["total"])
         metrics = {
-            "r_pose": terms["r_pose"], "r_force": terms["r_force"], "r_gamma": terms["r_gamma"],
+            "r_pose": terms["r_pose"], "r_force": terms["r_force"], "r_gamma": terms["r_gamma"], "r_motion": terms["r_motion"],
             "success": success, "force_violation": force_violation, "ik_fail": n_ik, "jvel_limited": n_v,
             "peak_force": peak, "pos_error": pos_err, "rot_error": rot_err, "nan": nan,
         }
         # Same dtypes (and no weak types) as reset's, so a jitted step never retraces.
         # Keys that wrappers added (Brax's EvalWrapper adds "reward") pass through unchanged.
         metrics = {**state.metrics, **{k: jnp.asarray(metrics[k], jnp.float32) for k in METRIC_KEYS}}
-        obs = self._obs(ps, meas)
+        obs = self.observe(ps.target, meas.p, ps.wrench, meas.p_dot, ps.step, ps.last_action)
         return state.replace(pipeline_state=ps, obs=obs, reward=jnp.asarray(r, jnp.float32),
                              done=done.astype(jnp.float32), metrics=metrics)
 
