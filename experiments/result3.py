@@ -6,7 +6,9 @@ with the env's nominal controller and ends when ``C = 1 - 20 e_pos - 3 e_rot > 0
 500 steps. As in the paper the test runs with collisions off, and here also with collisions on.
 
 Outputs in ``--out``: ``result3_table.csv`` (per method and collision setting: mean and std of
-C, success rate, steps, path length, deviation from the demonstrations), ``result3_trials.csv``
+C, the fraction reaching C > 0.9, the fraction seated within the task's tolerance when the same
+trial runs on to the env's own end, steps, path length, deviation from the demonstrations),
+``result3_trials.csv``
 (every trial), ``fig5_scores.png`` (the scores, Fig. 5), ``fig6a_paths.png`` (x-z paths with the
 swept area of L, Fig. 6a) and ``fig6b_xztheta.png`` (x, z, theta of HGCIL against three
 demonstrations, Fig. 6b). The same command scales to thousands of trials (``--trials``) on a GPU.
@@ -90,24 +92,29 @@ def run(cfg: Result3Config, log=print) -> list[dict]:
             "start_pose": tuple(float(v) for v in start), "collisions": coll == "on", "ft_noise_std": (0.0, 0.0),
             "episode_length": cfg.max_steps + 1})
         rollout = hierarchy.make_skill_rollout(env, hierarchy.ExecConfig(max_steps=cfg.max_steps))
+        # The same trials run on to the env's own end (seated, fail-safe or 500 steps): C > 0.9
+        # allows 5 mm of error, so the fraction actually seated is measured separately.
+        to_seat = hierarchy.make_skill_rollout(env, hierarchy.ExecConfig(max_steps=cfg.max_steps, score_threshold=2.0))
         for m in cfg.methods:
             t0 = time.perf_counter()
             logd = rollout(policies[m], keys, np.zeros(6, np.float32))
             st = hierarchy.trial_stats(logd, demo_poses)
+            seated = np.asarray(to_seat(policies[m], keys, np.zeros(6, np.float32))["success"]).any(axis=1)
             results[(m, coll)] = st
             row = {"method": m, "collisions": coll, "trials": cfg.trials,
                    "score_mean": float(st.final_score.mean()), "score_std": float(st.final_score.std()),
-                   "success_rate": float(st.reached.mean()), "steps_mean": float(st.steps.mean()),
+                   "success_rate": float(st.reached.mean()), "seated_rate": float(seated.mean()),
+                   "steps_mean": float(st.steps.mean()),
                    "path_length_mm": float(st.path_length.mean() * 1e3),
                    "deviation_mm": float(st.deviation.mean() * 1e3)}
             rows.append(row)
             for b in range(cfg.trials):
                 trials.append({"method": m, "collisions": coll, "trial": b, "score": float(st.final_score[b]),
-                               "reached": bool(st.reached[b]), "steps": int(st.steps[b]),
+                               "reached": bool(st.reached[b]), "seated": bool(seated[b]), "steps": int(st.steps[b]),
                                "start_x": float(st.starts[b, 0]), "start_z": float(st.starts[b, 2]),
                                "start_theta": float(st.starts[b, 4])})
             log(f"  {m:<6} collisions {coll:<3}: C = {row['score_mean']:.3f} +- {row['score_std']:.3f}, "
-                f"success {row['success_rate']:.0%}, deviation {row['deviation_mm']:.2f} mm "
+                f"C > 0.9 {row['success_rate']:.0%}, seated {row['seated_rate']:.0%}, deviation {row['deviation_mm']:.2f} mm "
                 f"({time.perf_counter() - t0:.0f} s)")
     for name, data in (("result3_table.csv", rows), ("result3_trials.csv", trials)):
         with open(cfg.out / name, "w", newline="") as f:

@@ -13,6 +13,10 @@ from hybrid_assembly import _xla
 
 _xla.apply()
 
+from hybrid_assembly import compat as _compat  # noqa: E402
+
+_compat.apply()  # Brax's trainers on JAX >= 0.10 (see compat.py)
+
 # MuJoCo picks its OpenGL backend when it is first imported (just below). Without a display only
 # off-screen EGL (or OSMesa) can render (deploy run --video); choose EGL unless told otherwise.
 if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):

@@ -16,9 +16,6 @@ import pathlib
 import tempfile
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
 
 from hybrid_assembly import bench, runs, train
 
@@ -44,29 +41,11 @@ def run_ours(cfg: train.TrainConfig, budget_s: float, log=print, run_dir: pathli
             "best_eval_success": max((r["eval_success"] for r in evals), default=None)}
 
 
-def _brax_jax_compat() -> None:
-    """Brax 0.14's SAC calls ``jax.device_put_replicated``, which jax 0.10 removed; supply the
-    drop-in the JAX pmap migration guide gives (stack, then shard the leading axis over the
-    devices). Only used by this benchmark, only where the function is missing."""
-    try:
-        jax.device_put_replicated  # noqa: B018
-        return
-    except AttributeError:
-        pass
-
-    def device_put_replicated(x, devices):
-        mesh = jax.sharding.Mesh(np.asarray(devices), ("d",))
-        sh = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("d"))
-        return jax.tree.map(lambda a: jax.device_put(jnp.stack([jnp.asarray(a)] * len(devices)), sh), x)
-
-    jax.device_put_replicated = device_put_replicated
-
-
 def run_brax(cfg: train.TrainConfig, num_timesteps: int, num_evals: int, log=print) -> dict:
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as brax_sac
 
-    _brax_jax_compat()
+    from hybrid_assembly import brax_training
 
     t0 = time.perf_counter()
     pol, reference = train.trajectory_level(cfg, None, log)
@@ -86,7 +65,7 @@ def run_brax(cfg: train.TrainConfig, num_timesteps: int, num_evals: int, log=pri
         reward_scaling=sc.reward_scale, tau=sc.tau, min_replay_size=cfg.learning_starts,
         max_replay_size=cfg.replay_capacity, grad_updates_per_step=cfg.updates_per_step, deterministic_eval=True,
         network_factory=functools.partial(sac_networks.make_sac_networks, hidden_layer_sizes=tuple(sc.hidden)),
-        progress_fn=progress)
+        wrap_env_fn=brax_training.wrap, progress_fn=progress)
     wall = time.perf_counter() - t0
     hit = next((p for p in points if p[2] >= cfg.success_target), None)
     sps = float(metrics.get("training/sps", float("nan")))

@@ -178,31 +178,49 @@ def load(path: pathlib.Path) -> Bundle:
 
 
 def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int | None = None,
-               log=print) -> pathlib.Path:
-    """Export the latest checkpoint of a training run as a bundle (default ``RUN_DIR/bundle``).
+               log=print, epoch: int | str = "best") -> pathlib.Path:
+    """Export one seed of one checkpoint of a training run as a bundle (default ``RUN_DIR/bundle``).
 
-    ``seed`` picks one of the run's vmapped seeds; by default the one with the best last
-    evaluation (success, then return).
+    ``epoch``: ``"best"`` (default) the checkpoint on disk with the best evaluation (success,
+    then return) among the evaluated epochs; ``"last"`` the latest checkpoint; or an epoch
+    number. ``seed`` picks one of the run's vmapped seeds; by default the one with the best
+    evaluation at that epoch. The evaluation starts used for this choice are the trainer's
+    (``train.eval_keys``), so the bundle's ``deploy eval`` starts (other keys) give an
+    unbiased figure for the chosen policy.
     """
     from hybrid_assembly import deploy, runs, train
 
     run_dir = pathlib.Path(run_dir)
     cfg, run_meta = runs._read_config(run_dir)
     mngr = runs._manager(run_dir, cfg.keep_checkpoints)
-    latest = mngr.latest_step()
-    if latest is None:
+    on_disk = sorted(mngr.all_steps())
+    if not on_disk:
         raise BundleError(f"{run_dir} has no checkpoint to export yet")
+    seeds = [cfg.seed + i for i in range(cfg.num_seeds)]
+    if seed is not None and seed not in seeds:
+        raise BundleError(f"seed {seed} is not in this run (seeds {seeds})")
+    history = runs.read_meta(mngr, on_disk[-1]).get("history", [])
+    evals = [r for r in history if not np.isnan(r["eval_success"]) and r["epoch"] in on_disk
+             and (seed is None or r["seed"] == seed)]
+    score = lambda r: (r["eval_success"], r["eval_return"], r["epoch"])
+    if epoch == "best":
+        best = max(evals, key=score) if evals else None
+        epoch = int(best["epoch"]) if best else on_disk[-1]
+    elif epoch == "last":
+        epoch = on_disk[-1]
+    elif isinstance(epoch, int) or (isinstance(epoch, str) and epoch.isdigit()):
+        epoch = int(epoch)
+        if epoch not in on_disk:
+            raise BundleError(f"{run_dir} has no checkpoint of epoch {epoch} (on disk: {on_disk})")
+    else:
+        raise BundleError(f"epoch must be 'best', 'last' or an epoch number, got {epoch!r}")
+    evals = [r for r in evals if r["epoch"] == epoch]
+    if seed is None:
+        seed = int(max(evals, key=score)["seed"]) if evals else seeds[0]
+    latest = epoch
     pol, reference = train.trajectory_level(cfg, run_dir, log)
     trainer = runs.get_trainer(cfg, pol, reference)
     ts, meta = runs.restore_checkpoint(mngr, latest, trainer)
-    evals = [r for r in meta["history"] if r["epoch"] == max(r["epoch"] for r in meta["history"]
-                                                              if not np.isnan(r["eval_success"]))] if meta["history"] else []
-    seeds = [cfg.seed + i for i in range(cfg.num_seeds)]
-    if seed is None:
-        best = max(evals, key=lambda r: (r["eval_success"], r["eval_return"])) if evals else {"seed": seeds[0]}
-        seed = int(best["seed"])
-    if seed not in seeds:
-        raise BundleError(f"seed {seed} is not in this run (seeds {seeds})")
     i = seeds.index(seed)
     pick = lambda x: jax.device_get(x)[i]
     ev = next((r for r in evals if r["seed"] == seed), None)

@@ -30,7 +30,7 @@ import json
 import pathlib
 import sys
 import time
-from typing import Literal
+from typing import Annotated, Literal
 
 import tyro
 
@@ -39,20 +39,24 @@ from hybrid_assembly import _xla
 _xla.apply()
 
 
-def _overrides(action_space, clearance, friction, extra: tuple[str, ...]) -> dict:
+Assignments = Annotated[tuple[tuple[str, ...], ...], tyro.conf.UseAppendAction]
+"""``--set`` takes FIELD=VALUE pairs and may be repeated: ``--set a=1 b=2 --set c=3``."""
+
+
+def _assignments(groups) -> dict:
+    """The ``--set`` groups as ``{field: JSON value}`` (every pair given, in order)."""
+    from hybrid_assembly import configs
+
+    return configs.parse_assignments([item for group in groups for item in group])
+
+
+def _overrides(action_space, clearance, friction, extra) -> dict:
     out = {"action_space": action_space}
     if clearance is not None:
         out["scene.clearance"] = clearance
     if friction is not None:
         out["scene.friction"] = friction
-    for item in extra:
-        if "=" not in item:
-            raise SystemExit(f"error: --set expects FIELD=VALUE (JSON value), got {item!r}")
-        k, v = item.split("=", 1)
-        try:
-            out[k] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k] = v
+    out.update(_assignments(extra))
     return out
 
 
@@ -68,7 +72,7 @@ class EnvInfo:
     """Override the total clearance [m]."""
     friction: float | None = None
     """Override the part-fixture friction."""
-    set: tuple[str, ...] = ()
+    set: Assignments = ()
     """More overrides as FIELD=VALUE (e.g. scene.iterations=2)."""
 
 
@@ -98,7 +102,7 @@ class EnvRollout:
     """Folder for rollout.png and rollout.csv."""
     plot: bool = True
     """Write the plot of pose error and wrench against time."""
-    set: tuple[str, ...] = ()
+    set: Assignments = ()
     """More overrides as FIELD=VALUE."""
 
 
@@ -122,7 +126,7 @@ class BenchEnv:
     """Results file (JSON lines); the rows are appended."""
     tag: str = ""
     """Free-form label stored with each row."""
-    set: tuple[str, ...] = ()
+    set: Assignments = ()
     """Env config overrides as FIELD=VALUE (e.g. scene.iterations=2)."""
 
 
@@ -297,15 +301,15 @@ class ExperimentBaselines:
     """Seed (start poses, skill training)."""
     skill: pathlib.Path | None = None
     """A trained HGCIL skill folder (default: train one as `train` does)."""
-    set: tuple[str, ...] = ()
+    set: Assignments = ()
     """Any TrainConfig field as FIELD=VALUE (e.g. env.scene.collisions=false env.scene.clearance=0.0008)."""
 
 
 def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
     from experiments import baselines
-    from hybrid_assembly import configs, train
+    from hybrid_assembly import train
 
-    ov = {"seed": a.seed, **configs.parse_assignments(a.set)}
+    ov = {"seed": a.seed, **_assignments(a.set)}
     cfg = train.make_config(a.preset, ov)
     if a.starts < 1:
         raise ValueError(f"--starts must be >= 1, got {a.starts}")
@@ -321,8 +325,8 @@ class Train:
     """Run folder (config.json, checkpoints/, metrics.csv, tb/, curves.png, bundle/)."""
     resume: pathlib.Path | None = None
     """Continue the run in this folder from its latest checkpoint (pass no other flags)."""
-    preset: Literal["tiny", "cpu", "gpu"] = "cpu"
-    """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 12K steps, minutes) or 'gpu' (1024 envs, 2M steps)."""
+    preset: Literal["tiny", "cpu", "paper", "gpu"] = "cpu"
+    """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 12K steps, minutes), 'paper' (16 envs, 100K steps: the paper's budget) or 'gpu' (1024 envs)."""
     framework: Literal["hgcil", "gcbc", "bc", "recorded", "vanilla"] | None = None
     """Trajectory framework (default hgcil); vanilla = SAC tracking p_h with no trajectory learning."""
     action_space: Literal["P-9", "P-14", "P-19", "P-24"] | None = None
@@ -339,20 +343,22 @@ class Train:
     """A trained skill policy folder (default: train one at the start of the run)."""
     export: bool = True
     """Write RUN/bundle (the deployable policy) when the run completes."""
-    set: tuple[str, ...] = ()
+    set: Assignments = ()
     """Any TrainConfig field as FIELD=VALUE (e.g. sac.actor_lr=1e-3 env.scene.clearance=0.0005)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Export:
-    """Export a training run's latest checkpoint as a policy bundle for deployment."""
+    """Export a training run's checkpoint (by default its best evaluated one) as a policy bundle for deployment."""
 
     run: tyro.conf.Positional[pathlib.Path]
     """Run folder written by 'train'."""
     out: pathlib.Path | None = None
     """Bundle folder (default RUN/bundle)."""
     seed: int | None = None
-    """Which vmapped seed (default: the best last evaluation)."""
+    """Which vmapped seed (default: the best evaluation at the chosen epoch)."""
+    epoch: str = "best"
+    """Which checkpoint: 'best' (the best evaluation among the checkpoints on disk), 'last', or an epoch number."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -375,9 +381,9 @@ class ExperimentCurves:
     """Seeds per variant."""
     total_steps: int = 100_000
     """Env steps per seed (the paper: 100K)."""
-    preset: Literal["tiny", "cpu", "gpu"] = "cpu"
+    preset: Literal["tiny", "cpu", "paper", "gpu"] = "cpu"
     """Training preset of every variant."""
-    set: tuple[str, ...] = ()
+    set: Assignments = ()
     """More TrainConfig overrides as FIELD=VALUE."""
 
 
@@ -401,7 +407,7 @@ class ExperimentResult2(ExperimentCurves):
 class BenchTrain:
     """Our SAC vs Brax's SAC trainer on the same guided env: env steps/s, updates/s, wall-clock to 90 % success."""
 
-    preset: Literal["tiny", "cpu", "gpu"] = "gpu"
+    preset: Literal["tiny", "cpu", "paper", "gpu"] = "gpu"
     """Training preset both trainers use."""
     budget_s: float = 240.0
     """Wall-clock budget of our trainer [s]; Brax's gets the env steps ours reached."""
@@ -413,14 +419,14 @@ class BenchTrain:
     """Free-form label stored with each row."""
     run_dir: pathlib.Path | None = None
     """Keep our trainer's run here (checkpoints, metrics; exportable) instead of a temporary folder."""
-    set: tuple[str, ...] = ()
+    set: Assignments = ()
     """TrainConfig overrides as FIELD=VALUE."""
 
 
 def cmd_bench_train(a: BenchTrain) -> int:
-    from hybrid_assembly import bench_train, configs, train
+    from hybrid_assembly import bench_train, train
 
-    cfg = train.make_config(a.preset, configs.parse_assignments(a.set))
+    cfg = train.make_config(a.preset, _assignments(a.set))
     bench_train.run(cfg, a.budget_s, a.out, brax=a.brax, tag=a.tag, run_dir=a.run_dir)
     return 0
 
@@ -548,10 +554,10 @@ def cmd_deploy_eval(a: DeployEval) -> int:
         w.writeheader(); w.writerows(rows)
     (a.out / "summary.json").write_text(json.dumps({"bundle": str(a.bundle), **summary}, indent=1))
     fmt = lambda v, spec: "-" if v is None else format(v, spec)
-    print("\n| simulator | success | time to insert [s] | peak force [N] |\n|---|---|---|---|")
+    print("\n| simulator | success | time to insert [s] | peak force, mean / max [N] |\n|---|---|---|---|")
     for name, key in (("MJX (training)", "mjx"), ("MuJoCo CPU (deploy wrapper)", "cpu_mujoco")):
         r = summary[key]
-        print(f"| {name} | {r['success_rate']:.0%} | {fmt(r['time_to_insert_s'], '.2f')} | {fmt(r['peak_force_n'], '.1f')} |")
+        print(f"| {name} | {r['success_rate']:.0%} | {fmt(r['time_to_insert_s'], '.2f')} | {fmt(r['peak_force_n'], '.1f')} / {fmt(r['max_peak_force_n'], '.1f')} |")
     print(f"\nwrote {a.out / 'sim_to_sim.csv'} and summary.json ({a.episodes} episodes, same start poses)")
     return 0
 
@@ -569,7 +575,6 @@ def cmd_deploy_plot(a: DeployPlot) -> int:
 
 
 def _train_overrides(a: Train) -> dict:
-    from hybrid_assembly import configs
 
     ov = {}
     for flag, path in (("framework", "framework"), ("action_space", "env.action_space"), ("num_envs", "num_envs"),
@@ -578,7 +583,7 @@ def _train_overrides(a: Train) -> dict:
             ov[path] = getattr(a, flag)
     if a.skill is not None:
         ov["skill_path"] = str(a.skill)
-    ov.update(configs.parse_assignments(a.set))
+    ov.update(_assignments(a.set))
     return ov
 
 
@@ -605,7 +610,7 @@ def cmd_export(a: Export) -> int:
     from hybrid_assembly import bundle, runs
 
     try:
-        bundle.export_run(a.run, a.out, a.seed)
+        bundle.export_run(a.run, a.out, a.seed, epoch=a.epoch)
     except (runs.RunError, bundle.BundleError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -621,9 +626,9 @@ def cmd_sweep(a: Sweep) -> int:
 
 def _curves(which: str, a: ExperimentCurves) -> int:
     from experiments import learning_curves
-    from hybrid_assembly import configs, train
+    from hybrid_assembly import train
 
-    base = {**train.PRESETS[a.preset], **configs.parse_assignments(a.set)}
+    base = {**train.PRESETS[a.preset], **_assignments(a.set)}
     cfg = learning_curves.CurvesConfig(out=a.out, seeds=a.seeds,
                                        total_steps=a.total_steps, base=tuple(base.items()))
     learning_curves.run(which, cfg)
@@ -756,11 +761,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv and (argv[0],) in COMMANDS:
         cls, fn = COMMANDS[(argv[0],)]
         args = tyro.cli(cls, args=argv[1:], prog=f"hybrid-assembly {argv[0]}")
-        try:
-            return fn(args)
-        except ValueError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
+        return _run_command(fn, args)
     if len(argv) < 2 or argv[0] in ("-h", "--help") or (argv[0], argv[1]) not in COMMANDS:
         if argv and argv[0] not in ("-h", "--help"):
             known = sorted({k[0] for k in COMMANDS})
@@ -772,10 +773,21 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if (not argv or argv[0] in ("-h", "--help")) else 2
     cls, fn = COMMANDS[(argv[0], argv[1])]
     args = tyro.cli(cls, args=argv[2:], prog=f"hybrid-assembly {argv[0]} {argv[1]}")
+    return _run_command(fn, args)
+
+
+def _run_command(fn, args) -> int:
+    """Run one command; bad input (impossible values, missing, unreadable or unwritable files)
+    ends in one line naming the problem and exit status 2, not a traceback."""
     try:
         return fn(args)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        where = f" ({e.filename})" if getattr(e, "filename", None) and str(e.filename) not in str(e.strerror or "") else ""
+        msg = f"{e.strerror}{where}" if e.strerror else str(e)
+        print(f"error: {msg}", file=sys.stderr)
         return 2
 
 

@@ -48,6 +48,59 @@ def _coerce(tp, value, where: str):
     return value
 
 
+def type_name(tp) -> str:
+    """A readable name of a field type (``float``, ``tuple[float, ...]``, ``int | None``)."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", typing.Union)):
+        return " | ".join(type_name(a) for a in args)
+    if origin is typing.Literal:
+        return " | ".join(repr(a) for a in args)
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"tuple[{type_name(args[0])}, ...]"
+        return f"tuple[{', '.join(type_name(a) for a in args)}]"
+    if tp is type(None):
+        return "None"
+    return getattr(tp, "__name__", str(tp))
+
+
+def conforms(tp, value) -> bool:
+    """Whether ``value`` (after :func:`_coerce`) is of field type ``tp``."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is typing.Any:
+        return True
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", typing.Union)):
+        return any(conforms(a, value) for a in args)
+    if origin is typing.Literal:
+        return value in args
+    if tp is type(None):
+        return value is None
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if tp is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if tp is str:
+        return isinstance(value, str)
+    if origin is tuple:
+        if not isinstance(value, tuple):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(conforms(args[0], v) for v in value)
+        return not args or (len(args) == len(value) and all(conforms(a, v) for a, v in zip(args, value)))
+    if dataclasses.is_dataclass(tp):
+        return isinstance(value, tp)
+    return True
+
+
+def _checked(tp, value, where: str):
+    new = _coerce(tp, value, where)
+    if not conforms(tp, new):
+        raise ValueError(f"{where}: expected {type_name(tp)}, got {value!r}")
+    return new
+
+
 def from_dict(cls, data: dict, where: str = "config"):
     """Rebuild dataclass ``cls`` from :func:`to_dict` output; unknown fields raise ``ValueError``."""
     if not isinstance(data, dict):
@@ -57,7 +110,7 @@ def from_dict(cls, data: dict, where: str = "config"):
     if unknown:
         raise ValueError(f"{where}: unknown {cls.__name__} fields {unknown}")
     hints = _hints(cls)
-    kwargs = {k: _coerce(hints[k], v, f"{where}.{k}") for k, v in data.items()}
+    kwargs = {k: _checked(hints[k], v, f"{where}.{k}") for k, v in data.items()}
     return cls(**kwargs)
 
 
@@ -92,9 +145,9 @@ def override(cfg: Any, overrides: dict[str, Any] | None) -> Any:
         def _set(obj, parts, key=key, value=value):
             hints = _hints(type(obj))
             if len(parts) == 1:
-                new = _coerce(hints[parts[0]], value, key)
-                if dataclasses.is_dataclass(getattr(obj, parts[0])) and not dataclasses.is_dataclass(new):
+                if dataclasses.is_dataclass(getattr(obj, parts[0])) and not isinstance(value, dict):
                     raise ValueError(f"{key} is a group of fields; set one of its fields instead")
+                new = _checked(hints[parts[0]], value, key)
                 return dataclasses.replace(obj, **{parts[0]: new})
             return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:], key, value)})
 

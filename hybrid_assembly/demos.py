@@ -53,6 +53,9 @@ class DemoGenConfig:
     """A demonstration ends once L is within this of p_h (position [m], rotation [rad])."""
     max_tries: int = 20
     """Redraws allowed per demonstration before giving up."""
+    hold_after_seat: float = 2.0
+    """Recording continues this long after L is home [s] (the operator holds it before letting
+    go): the skill policy's data then pins its fixed point at the goal."""
 
     @property
     def dt(self) -> float:
@@ -86,14 +89,15 @@ def human_targets(p0: np.ndarray, rng: np.random.Generator, dt: float, min_dwell
     base = scripted.INSERTION_WAYPOINTS
     for i, (x, z, t) in enumerate(base):
         if i == 0:  # above the mouth: a little spread in where the operator stops
-            x, z = x + rng.uniform(-1.0, 0.5) * MM, z + rng.uniform(-1.0, 3.0) * MM
+            x, z = x + rng.uniform(-1.0, 0.5) * MM, z + rng.uniform(-0.5, 1.0) * MM
         wps.append(pose(x, z, t))
         speeds.append(scripted.SEGMENT_SPEEDS[i]); kinds.append("free" if i == 0 else "tight")
     out = [wps[0]]
     for i in range(len(wps) - 1):
         a, b = wps[i], wps[i + 1]
         dist = np.linalg.norm((b - a) * [1, 1, 1, 0.1, 0.1, 0.1])
-        v = speeds[i] * rng.uniform(0.6, 1.5)
+        # Speed varies a lot in free space, less in the tight part, where an operator is careful.
+        v = speeds[i] * (rng.uniform(0.6, 1.5) if kinds[i] == "free" else rng.uniform(0.85, 1.15))
         n = max(2, int(np.ceil(dist / (v * dt))))
         seg = a + (b - a) * _ease(n)[:, None]
         if kinds[i] == "free" and min(a[2], b[2]) > 0.022 and rng.random() < 0.8:
@@ -153,6 +157,7 @@ def generate(seed: int, cfg: DemoGenConfig = DemoGenConfig(), log=print) -> list
         p0 = np.asarray(jax.vmap(lambda s: measure_state(env, s).p)(state))
         paths = [human_targets(p0[k], streams[i], dt, cfg.min_dwell) for k, i in enumerate(todo)]
         n = max(len(p) for p in paths)
+        n += int(round(cfg.hold_after_seat / dt)) + 1  # room to keep recording after the last waypoint
         targets = np.stack([np.concatenate([p, np.repeat(p[-1:], n - len(p), 0)]) for p in paths])
         log(f"  executing {len(todo)} demonstration(s) of up to {n * dt:.1f} s in MJX ...")
         _, out = rollout(state, jnp.asarray(targets, jnp.float32), action)
@@ -162,8 +167,8 @@ def generate(seed: int, cfg: DemoGenConfig = DemoGenConfig(), log=print) -> list
             if not succ.any() or out["force_violation"][k].any():
                 continue
             end = int(np.flatnonzero(succ)[0])
-            # Keep recording a short while after seating, like an operator letting go.
-            end = min(end + int(round(0.5 / dt)), len(succ) - 1)
+            # Keep recording a while after seating, like an operator holding the part before letting go.
+            end = min(end + int(round(cfg.hold_after_seat / dt)), len(succ) - 1)
             pose = np.concatenate([p0[k][None], out["pose"][k, : end + 1]])
             if cfg.source == "ar_marker":
                 noise = streams[i].normal(size=pose.shape) * np.repeat(cfg.marker_noise, 3)

@@ -554,6 +554,7 @@ def sim_to_sim(b: bundle_lib.Bundle, episodes: int, seed: int = 0, log=print) ->
         succ = [r[f"{prefix}_success"] for r in rows]
         times = [r[f"{prefix}_time_s"] for r in rows if r[f"{prefix}_time_s"] is not None]
         return {"success_rate": float(np.mean(succ)), "time_to_insert_s": float(np.mean(times)) if times else None,
-                "peak_force_n": float(np.mean([r[f"{prefix}_peak_force_n"] for r in rows]))}
+                "peak_force_n": float(np.mean([r[f"{prefix}_peak_force_n"] for r in rows])),
+                "max_peak_force_n": float(np.max([r[f"{prefix}_peak_force_n"] for r in rows]))}
 
     return rows, {"mjx": agg("mjx"), "cpu_mujoco": agg("cpu"), "episodes": episodes}

@@ -225,6 +225,11 @@ def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] 
     if (out / "config.json").exists():
         raise RunError(f"{out} already holds a run; continue it with hybrid-assembly train --resume {out}, or choose "
                        f"another --out")
+    # Inputs are checked before anything is written, so a bad one leaves no half-made run behind.
+    if cfg.skill_path is not None:
+        skill.load(cfg.skill_path)  # FileNotFoundError / ValueError naming the folder
+    if cfg.demos is not None and not pathlib.Path(cfg.demos).is_dir():
+        raise RunError(f"demonstration folder {cfg.demos} not found")
     out.mkdir(parents=True, exist_ok=True)
     info = bench.environment_info()
     (out / "config.json").write_text(json.dumps({"format": RUN_FORMAT, "version": RUN_VERSION,
@@ -284,24 +289,41 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
     writer = SummaryWriter(str(run_dir / "tb"))
     end = cfg.num_epochs if max_epochs is None else min(cfg.num_epochs, start_epoch + max_epochs)
     epoch = start_epoch
+    # Compile ahead of time, so the wait before the first progress line is named and timed.
+    log(f"compiling the training epoch ({cfg.steps_per_epoch} steps of {cfg.num_envs} envs x {cfg.num_seeds} seed(s), "
+        f"{cfg.updates_per_step} updates each) and the evaluation ({cfg.eval_envs} episodes) with XLA ...")
+    tc = time.perf_counter()
+    run_epoch = trainer.epoch.lower(ts).compile()
+    log(f"  training epoch compiled in {time.perf_counter() - tc:.0f} s")
+    tc = time.perf_counter()
+    run_eval = trainer.evaluate.lower(ts).compile()
+    log(f"  evaluation compiled in {time.perf_counter() - tc:.0f} s")
+    durations: list[float] = []
+    progress = _progress_bar(end - start_epoch)
     try:
         for epoch in range(start_epoch + 1, end + 1):
             te = time.perf_counter()
-            ts, m = trainer.epoch(ts)
+            ts, m = run_epoch(ts)
             m = jax.device_get(m)
             dt = time.perf_counter() - te
             sps = cfg.steps_per_epoch_env * cfg.num_seeds / dt
             ev = None
             if epoch % cfg.eval_every == 0 or epoch == cfg.num_epochs:
-                ev = jax.device_get(trainer.evaluate(ts))
+                ev = jax.device_get(run_eval(ts))
             wall = wall_offset + time.perf_counter() - t0
+            durations.append(time.perf_counter() - te)
             rows = _rows(epoch, wall, sps, m, ev, cfg)
             history.extend(rows)
             if ev is not None and first is None:
                 best = max(r["eval_success"] for r in rows)
                 if best >= cfg.success_target:
                     first = {"wall_s": wall, "env_steps": rows[0]["env_steps"], "epoch": epoch}
-            _log_epoch(log, epoch, cfg, rows, ev is not None, wall)
+            # ETA from the recent epochs (evaluations included, at their share of the epochs).
+            recent = durations[-max(cfg.eval_every, 10):]
+            eta = (end - epoch) * float(np.mean(recent))
+            _log_epoch(log, epoch, cfg, rows, ev is not None, wall, eta)
+            if progress is not None:
+                progress.update(progress.task_ids[0], completed=epoch - start_epoch)
             _tensorboard(writer, rows)
             out_of_time = max_wall_s is not None and wall >= max_wall_s
             if epoch % cfg.checkpoint_every == 0 or epoch == cfg.num_epochs or epoch == end or out_of_time:
@@ -313,6 +335,8 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
                 break
     finally:
         writer.close()
+        if progress is not None:
+            progress.stop()
     wall = wall_offset + time.perf_counter() - t0
     finished = epoch >= cfg.num_epochs
     write_csv(run_dir / "metrics.csv", history)
@@ -343,7 +367,29 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def _log_epoch(log, epoch, cfg, rows, evaluated, wall):
+def _progress_bar(total: int):
+    """A rich progress bar (epochs, elapsed, ETA) on an interactive terminal; None otherwise (logs
+    and CI get the per-epoch lines, which carry their own ETA)."""
+    import sys
+
+    if not sys.stderr.isatty():
+        return None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+    p = Progress("training", BarColumn(), MofNCompleteColumn(), "epochs", TimeElapsedColumn(), "ETA",
+                 TimeRemainingColumn(), transient=True)
+    p.add_task("epochs", total=total)
+    p.start()
+    return p
+
+
+def _fmt_eta(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else \
+        f"{seconds // 60}:{seconds % 60:02d}"
+
+
+def _log_epoch(log, epoch, cfg, rows, evaluated, wall, eta: float | None = None):
     mean = lambda k: float(np.nanmean([r[k] for r in rows])) if any(not math.isnan(r[k]) for r in rows) else float("nan")
     line = (f"epoch {epoch:>4}/{cfg.num_epochs}  steps {rows[0]['env_steps']:>9,}  {rows[0]['env_steps_per_s']:>9,.0f}/s  "
             f"train return {_fmt(mean('train_return'), '7.1f')} success {_fmt(mean('train_success'))}  "
@@ -351,7 +397,7 @@ def _log_epoch(log, epoch, cfg, rows, evaluated, wall):
     if evaluated:
         line += (f"  | eval success {_fmt(mean('eval_success'))} return {_fmt(mean('eval_return'), '.1f')} "
                  f"peak {_fmt(mean('eval_peak_force'), '.1f')} N")
-    log(line + f"  [{wall:.0f} s]")
+    log(line + f"  [{wall:.0f} s" + (f", ETA {_fmt_eta(eta)}]" if eta is not None else "]"))
 
 
 def _tensorboard(writer, rows):

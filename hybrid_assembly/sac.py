@@ -86,6 +86,10 @@ class SACConfig:
     value starts the policy's mean at action 0 everywhere, e.g. a controller's base gains."""
     actor_init_log_std: float = 0.0
     """Initial bias of the actor's log-std outputs (0: std 1 before the tanh)."""
+    critic_layer_norm: bool = False
+    """LayerNorm in the critics' hidden layers: bounds how far Q extrapolates to actions the
+    replay has not seen (Ball et al. 2023, RLPD; Nauman et al. 2024), the overestimation that
+    the actor otherwise climbs to the edges of the action box."""
 
     def entropy_target(self, action_size: int) -> float:
         """The effective target entropy (``-action_size`` unless set)."""
@@ -115,11 +119,15 @@ class Actor(nn.Module):
 
 class _QNet(nn.Module):
     hidden: tuple[int, ...]
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         for width in self.hidden:
-            x = nn.relu(nn.Dense(width)(x))
+            x = nn.Dense(width)(x)
+            if self.layer_norm:
+                x = nn.LayerNorm()(x)
+            x = nn.relu(x)
         return nn.Dense(1)(x)[..., 0]
 
 
@@ -128,11 +136,14 @@ class TwinCritic(nn.Module):
 
     hidden: tuple[int, ...]
     """Hidden layer widths of each Q network."""
+    layer_norm: bool = False
+    """LayerNorm after each hidden Dense layer (before the ReLU)."""
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         x = jnp.concatenate([obs, action], axis=-1)
-        return jnp.stack([_QNet(self.hidden, name="q1")(x), _QNet(self.hidden, name="q2")(x)], axis=-1)
+        return jnp.stack([_QNet(self.hidden, self.layer_norm, name="q1")(x),
+                          _QNet(self.hidden, self.layer_norm, name="q2")(x)], axis=-1)
 
 
 class SACNetworks(NamedTuple):
@@ -145,7 +156,7 @@ class SACNetworks(NamedTuple):
 def make_networks(action_size: int, config: SACConfig) -> SACNetworks:
     """Builds actor and twin critic with ``config.hidden`` layers."""
     hidden = tuple(config.hidden)
-    return SACNetworks(actor=Actor(hidden, action_size), critic=TwinCritic(hidden))
+    return SACNetworks(actor=Actor(hidden, action_size), critic=TwinCritic(hidden, config.critic_layer_norm))
 
 
 def tanh_log_det_jacobian(u: jax.Array) -> jax.Array:

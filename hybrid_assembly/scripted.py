@@ -1,13 +1,13 @@
 """Scripted insertions: a hand-designed x-z-theta path through the fixture, and a straight line.
 
 The path (task frame, metres and radians; see ``envs/l_insertion/scene.py`` for the geometry)
-lowers L, tilted (foot tip down), to sliding height left of the mouth, slides the foot through
-the mouth and under the lip with the leg just over the ridge, and only then rotates upright and
-seats. Sliding in from well left of the mouth, as a person uses the table as a guide, keeps the
-approach nearly horizontal where the corridor is tight (about 0.7 mm at the mouth): a chord
-from any point of the descent to a point of the slide stays clear of the lip's corner, which a
-vertical descent straight at the mouth does not allow. A straight line from the same start to
-the goal runs the foot into the lip.
+brings L, tilted (foot tip down), low over the ridge left of the mouth, lowers it to sliding
+height, slides the foot through the mouth and under the lip with the leg just over the ridge,
+and only then rotates upright and seats. Coming in low from the left keeps the approach nearly
+horizontal where the corridor is tight (about 0.7 mm at the mouth): a straight chord from the
+low waypoint to the end of the slide passes under the lip's corner, which a vertical descent at
+the mouth does not allow (HGCIL's sub-goals, about 30 % of a demonstration apart, are joined
+by such chords). A straight line from the same start to the goal runs the foot into the lip.
 
 Both are rolled out with the env's own controller and fixed gains, the whole episode one
 ``lax.scan`` under ``jit``.
@@ -28,8 +28,8 @@ MM = 1e-3
 
 # (x, z, theta) waypoints after the start pose; y, phi, psi stay 0.
 INSERTION_WAYPOINTS = (
-    (-15.0 * MM, 12.0 * MM, 0.07),  # left of the mouth, foot tip down
-    (-15.0 * MM, 2.75 * MM, 0.07),  # down to sliding height: leg over the ridge, foot over the floor
+    (-15.0 * MM, 4.0 * MM, 0.07),  # low over the ridge, left of the mouth, foot tip down
+    (-15.0 * MM, 2.75 * MM, 0.07),  # down to sliding height: leg just over the ridge
     (-0.8 * MM, 2.0 * MM, 0.07),  # slide through the mouth and under the lip
     (-0.2 * MM, 1.9 * MM, 0.065),  # leg past the ridge
     (0.0, 0.3 * MM, 0.0),  # rotate upright

@@ -51,7 +51,9 @@ class SkillConfig:
     hidden: tuple[int, ...] = (256, 256, 256)
     """Hidden layer widths."""
     dropout: float = 0.1
-    """Dropout rate after each hidden layer (training only)."""
+    """Dropout rate (training only)."""
+    dropout_all_layers: bool = False
+    """Dropout after every hidden layer (else after the last one only; see :class:`SkillMLP`)."""
     batch_size: int = 256
     """Samples per gradient step."""
     learning_rate: float = 1e-3
@@ -89,16 +91,24 @@ class SkillConfig:
 
 
 class SkillMLP(nn.Module):
-    """Normalised input -> hidden ReLU layers with dropout -> 6-D pose."""
+    """Normalised input -> hidden ReLU layers with dropout -> 6-D pose.
+
+    ``dropout_all_layers=False`` drops out only the last hidden layer's activations, which the
+    linear head averages exactly: at test time (no dropout) the network then predicts the mean it
+    was trained for. Dropout before an earlier ReLU biases that mean; measured on the shipped
+    demonstrations, the HGCIL fixed point at the seat moved 0.6 mm (the leg into the ridge, the
+    chain's end near the edge of the 1 mm success tolerance)."""
 
     hidden: Sequence[int]
     dropout: float
+    dropout_all_layers: bool = False
 
     @nn.compact
     def __call__(self, x, *, train: bool = False):
-        for width in self.hidden:
+        for i, width in enumerate(self.hidden):
             x = nn.relu(nn.Dense(width)(x))
-            x = nn.Dropout(self.dropout, deterministic=not train)(x)
+            if self.dropout_all_layers or i == len(self.hidden) - 1:
+                x = nn.Dropout(self.dropout, deterministic=not train)(x)
         return nn.Dense(6)(x)
 
 
@@ -126,7 +136,7 @@ class SkillPolicy:
 
     def apply(self, x: jnp.ndarray) -> jnp.ndarray:
         """The predicted pose for inputs ``x`` ([..., input_size])."""
-        net = SkillMLP(self.config.hidden, self.config.dropout)
+        net = SkillMLP(self.config.hidden, self.config.dropout, self.config.dropout_all_layers)
         return self.out.mean + self.out.std * net.apply({"params": self.params}, self.norm(x))
 
     def __call__(self, p: jnp.ndarray, p_h: jnp.ndarray) -> jnp.ndarray:
@@ -181,7 +191,7 @@ def train(cfg: SkillConfig, train_demos, val_demos, log: Callable[[str], None] =
     else:
         vx, vy = sample(k_val, poses, cfg.val_samples)
         log("  no validation demos: validating on held-out samples of the training demos")
-    net = SkillMLP(cfg.hidden, cfg.dropout)
+    net = SkillMLP(cfg.hidden, cfg.dropout, cfg.dropout_all_layers)
     params = net.init(k_init, jnp.zeros((1, cfg.input_size)))["params"]
     schedule = optax.exponential_decay(cfg.learning_rate, transition_steps=cfg.steps,
                                        decay_rate=cfg.final_learning_rate / cfg.learning_rate)
@@ -275,7 +285,7 @@ def to_tree(policy: SkillPolicy) -> dict:
 
 def tree_template(cfg: SkillConfig) -> dict:
     """A dict shaped like :func:`to_tree`'s for ``cfg`` (to restore into)."""
-    net = SkillMLP(cfg.hidden, cfg.dropout)
+    net = SkillMLP(cfg.hidden, cfg.dropout, cfg.dropout_all_layers)
     return {"params": net.init(jax.random.PRNGKey(0), jnp.zeros((1, cfg.input_size)))["params"],
             "mean": np.zeros(cfg.input_size, np.float32), "std": np.ones(cfg.input_size, np.float32),
             "out_mean": np.zeros(6, np.float32), "out_std": np.ones(6, np.float32)}

@@ -54,8 +54,13 @@ class TrainConfig:
     """A trained skill policy folder (``hybrid-assembly skill train``) instead of training one."""
     demos: str | None = None
     """Demonstration folder (default: the packaged ``assets/demos``)."""
-    sac: sac.SACConfig = sac.SACConfig()
-    """SAC hyperparameters."""
+    sac: sac.SACConfig = sac.SACConfig(init_alpha=0.1, actor_init_scale=0.01, critic_layer_norm=True)
+    """SAC hyperparameters. Ours differ from the SAC paper's defaults (``SACConfig()``) in three
+    places, each measured on the CPU (README, Force learning): the actor starts at action 0 (the
+    controller's base gains, which seat L under HGCIL sub-goals without any learning) with
+    std 1 before the tanh, the temperature starts at 0.1 (at 1 the entropy bonus outweighs the
+    reward for the first ~10K updates), and the critics use LayerNorm (without it Q rose to
+    about 120 on episodes that returned -40 and the actor climbed to the action box's edges)."""
     num_envs: int = 16
     """Envs per seed, in lockstep (sharded over the local devices)."""
     num_seeds: int = 1
@@ -66,12 +71,13 @@ class TrainConfig:
     """Env steps per seed (the paper: 100K per model)."""
     steps_per_epoch: int = 25
     """Training steps (each: N env steps + updates) per jitted epoch."""
-    updates_per_step: int = 4
-    """SAC gradient steps per training step."""
-    learning_starts: int = 2_000
+    updates_per_step: int = 16
+    """SAC gradient steps per training step (16 with 16 envs: one per env step, as the paper's SAC)."""
+    learning_starts: int = 1_000
     """Env steps per seed before the first gradient step."""
-    random_warmup: bool = True
-    """Act uniformly at random until ``learning_starts`` (else with the initial policy)."""
+    random_warmup: bool = False
+    """Act uniformly at random until ``learning_starts`` (else with the initial policy, whose
+    samples already spread over the action box)."""
     replay_capacity: int = 100_000
     """Replay slots per seed."""
     normalize_obs: bool = True
@@ -115,6 +121,8 @@ PRESETS: dict[str, dict[str, Any]] = {
              "checkpoint_every": 1, "skill.steps": 200, "skill.eval_every": 100, "env.episode_length": 12,
              "env.scene.collisions": False},
     "cpu": {},
+    "paper": {"total_steps": 100_000, "num_seeds": 3, "eval_every": 25, "eval_envs": 32, "checkpoint_every": 25,
+              "keep_checkpoints": 10},
     "gpu": {"num_envs": 1024, "total_steps": 2_000_000, "steps_per_epoch": 20, "updates_per_step": 16,
             "sac.batch_size": 512, "learning_starts": 20_480, "replay_capacity": 1_000_000, "eval_every": 5,
             "eval_envs": 128, "checkpoint_every": 10},

@@ -1,8 +1,17 @@
 """Shared fixtures: everything on the CPU, each env compiled once per session."""
 
 import os
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# One XLA compilation cache for the session (subprocesses inherit it through the environment):
+# many tests build the same env and trainer programs with their own jit objects, and a cache hit
+# turns a 30 s compilation of the MJX step into a few seconds of tracing. Set
+# JAX_COMPILATION_CACHE_DIR yourself to keep the cache between sessions.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="hybrid-assembly-xla-cache-")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -5,6 +5,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from brax.envs.wrappers import training
 
 import envs
@@ -44,3 +45,79 @@ def test_randomisation_changes_the_model():
     part = env.mj_model.body("part").id
     assert np.abs(np.asarray(sys_v.body_pos[:, part]) - env.mj_model.body_pos[part]).max() <= 0.0005 + 1e-7
     assert in_axes.geom_pos == 0 and in_axes.pair_friction == 0 and in_axes.body_mass is None
+
+
+def _slot_starts(wrapped, n, steps):
+    reset, step = jax.jit(wrapped.reset), jax.jit(wrapped.step)
+    s = reset(jax.random.split(jax.random.PRNGKey(0), n))
+    qpos = [np.asarray(s.pipeline_state.data.qpos)]
+    a = jnp.zeros((n, wrapped.action_size))
+    dones, truncs = [], []
+    for _ in range(steps):
+        s = step(s, a)
+        dones.append(np.asarray(s.done)); truncs.append(np.asarray(s.info["truncation"]))
+        if dones[-1].any():
+            qpos.append(np.asarray(s.pipeline_state.data.qpos))
+    return qpos, np.stack(dones), np.stack(truncs)
+
+
+def test_brax_wrap_truncates_timeouts_and_resets_to_fresh_starts():
+    from hybrid_assembly import brax_training
+
+    env = envs.load("l_insertion", config_overrides={"episode_length": 2, "scene.collisions": False})
+    qpos, dones, truncs = _slot_starts(brax_training.wrap(env, episode_length=2), n=2, steps=4)
+    # Both time limits (the env's and EpisodeWrapper's) are truncations, not terminal states.
+    np.testing.assert_array_equal(dones[[1, 3]], 1.0)
+    np.testing.assert_array_equal(truncs[[1, 3]], 1.0)
+    np.testing.assert_array_equal(truncs[[0, 2]], 0.0)
+    # Three consecutive episodes of each slot start from three different poses.
+    assert len(qpos) == 3
+    for a, b in ((0, 1), (1, 2), (0, 2)):
+        assert np.abs(qpos[a] - qpos[b]).max(axis=1).min() > 1e-4
+    # Brax's own wrapper replays the first start (what the fix is for).
+    qpos_brax, _, truncs_brax = _slot_starts(training.wrap(env, episode_length=2), n=2, steps=2)
+    np.testing.assert_allclose(qpos_brax[0], qpos_brax[1])
+    np.testing.assert_array_equal(truncs_brax[1], 0.0)
+
+
+def test_device_put_replicated_is_supplied_at_import():
+    """jax >= 0.10 removed jax.device_put_replicated, which Brax's trainers call;
+    importing hybrid_assembly supplies the pmap migration guide's replacement."""
+    from hybrid_assembly import compat
+
+    assert hasattr(jax, "device_put_replicated")
+    x = {"w": jnp.arange(3.0), "b": jnp.float32(2.0)}
+    devs = jax.local_devices()
+    y = compat.device_put_replicated(x, devs)
+    assert y["w"].shape == (len(devs), 3) and y["b"].shape == (len(devs),)
+    np.testing.assert_array_equal(np.asarray(y["w"])[0], [0.0, 1.0, 2.0])
+    assert set(y["w"].sharding.device_set) == set(devs)
+    with pytest.raises(ValueError, match="at least one device"):
+        compat.device_put_replicated(x, [])
+
+
+@pytest.mark.slow
+def test_brax_sac_and_ppo_train_on_the_env_from_a_plain_import():
+    """Brax's own SAC and PPO train on the env with brax_training.wrap (a few steps; about 4
+    minutes on 2 CPU cores, most of it compiling the MJX step into Brax's programs)."""
+    from brax.training.agents.ppo import networks as ppo_networks
+    from brax.training.agents.ppo import train as ppo
+    from brax.training.agents.sac import networks as sac_networks
+    from brax.training.agents.sac import train as sac
+
+    from hybrid_assembly import brax_training
+
+    env = envs.load("l_insertion", config_overrides={"episode_length": 4, "scene.collisions": False})
+    _, params, m = sac.train(
+        environment=env, num_timesteps=32, episode_length=4, num_envs=4, num_eval_envs=4, batch_size=8,
+        min_replay_size=8, max_replay_size=64, grad_updates_per_step=1, num_evals=2, seed=0,
+        wrap_env_fn=brax_training.wrap,
+        network_factory=functools.partial(sac_networks.make_sac_networks, hidden_layer_sizes=(16, 16)))
+    assert np.isfinite(float(m["eval/episode_reward"]))
+    _, params, m = ppo.train(
+        environment=env, num_timesteps=64, episode_length=4, num_envs=4, num_eval_envs=4, batch_size=4,
+        num_minibatches=1, unroll_length=4, num_updates_per_batch=1, num_evals=2, seed=0,
+        wrap_env_fn=brax_training.wrap,
+        network_factory=functools.partial(ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=(16, 16),
+                                          value_hidden_layer_sizes=(16, 16)))
+    assert np.isfinite(float(m["eval/episode_reward"]))

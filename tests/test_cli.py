@@ -20,6 +20,32 @@ def test_bad_commands(capsys):
     assert "unknown config field" in capsys.readouterr().err
 
 
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    """Each case: one 'error:' line naming the problem, status 2, no traceback, files intact."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("keep me")
+    missing = tmp_path / "missing"
+    cases = [
+        (["train", "--set", "num_envs=abc"], "num_envs: expected int, got 'abc'"),
+        (["train", "--set", "num_envs=0"], "num_envs must be >= 1"),
+        (["train", "--set", "scene.clearance=0.0006", "nonsense=1"], "unknown config field"),
+        (["train", "--out", str(blocker / "run")], str(blocker)),
+        (["train", "--out", str(tmp_path / "r"), "--skill", str(missing)], "a skill policy folder"),
+        (["train", "--resume", str(missing)], "is not a training run"),
+        (["export", str(missing)], "is not a training run"),
+        (["deploy", "run", "--bundle", str(missing)], "is not a policy bundle"),
+        (["deploy", "eval", "--bundle", str(blocker)], "is not a policy bundle"),
+        (["sweep", str(missing)], "not found"),
+        (["experiment", "baselines", "--starts", "0"], "--starts must be >= 1"),
+    ]
+    for argv, needle in cases:
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and needle in err and "Traceback" not in err, (argv, err)
+    assert blocker.read_text() == "keep me"
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
+
+
 def test_rollout_writes_plot_and_csv(tmp_path):
     out = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "env", "rollout", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=600)

@@ -35,15 +35,20 @@ def test_force_exceeded():
     assert bool(F.force_exceeded(jnp.array([0, 0, 0, 0, 3.5, 0.0]), 30.0, 3.0))
 
 
-def test_force_failsafe_ends_the_episode(scripted_runs):
-    """The straight line jams into the lip: the force check stops the arm and gives -50."""
-    res = scripted_runs["straight"]
+def test_force_failsafe_ends_the_episode():
+    """The straight line presses on the lip with about 13 N (the lead cap keeps it under the
+    default 30 N). With the force limit at 8 N the check stops the arm there and pays -50."""
+    from hybrid_assembly import scripted
+
+    limit = 8.0
+    env = envs.load("l_insertion", config_overrides={"failsafe.force_limit": limit})
+    res = scripted.run(env, jax.random.PRNGKey(0), kind="straight")
     end = res.episode_end
     # The log freezes at the end of the episode: the first violation is the step that ended it.
     assert res.force_violation[end] == 1 and np.flatnonzero(res.force_violation)[0] == end
     assert res.done[end] == 1 and not res.succeeded
-    assert res.peak_force[end] > 30.0
-    assert res.reward[end] < -45.0  # gamma = -50 plus at most w1 + w2 = 3
+    assert res.peak_force[end] > limit
+    assert res.reward[end] < -45.0  # the trip's -50 dominates the step's dense terms
 
 
 def test_ik_failsafe_skips_commands():

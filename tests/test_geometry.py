@@ -53,6 +53,9 @@ def test_scripted_path_seats_and_straight_line_fails(scripted_runs):
     end = ins.episode_end
     assert np.linalg.norm(ins.pose[end, :3]) < 0.001
     assert ins.peak_force[: end + 1].max() < 30.0
-    assert not straight.succeeded and straight.force_violation.any()
-    # It stalls on top of the lip, 20 mm above the seat.
-    assert straight.pose[straight.episode_end, 2] > 0.015
+    # The straight line scrapes over the lip and ends short of the seat, pressing on the
+    # fixture (about 13 N: the 1 mm lead cap keeps it below the fail-safe's 30 N).
+    end = straight.episode_end
+    assert not straight.succeeded and not straight.force_violation.any()
+    assert np.linalg.norm(straight.pose[end, :3]) > 0.001 or np.linalg.norm(straight.pose[end, 3:]) > 0.02
+    assert straight.peak_force[: end + 1].max() > 5.0

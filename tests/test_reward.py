@@ -51,10 +51,10 @@ T = 500
 
 
 def _episode(cfg, kind):
-    steps = {"seat_early": 100, "seat_late": 400, "hover": T, "trip": 120}[kind]
+    steps = {"seat_early": 100, "seat_late": 400, "hover": T, "stall": T, "trip": 120}[kind]
     p_e, f_e, succ, trip = [], [], [], []
     for t in range(1, steps + 1):
-        frac = min(t / 80.0, 1.0)
+        frac = min(t / 80.0, 1.0) if kind != "stall" else 0.0  # stall: stuck 20 mm from the target
         err = 0.020 * (1 - frac) + (0.002 if kind in ("hover", "seat_late") else 0.0005)
         p_e.append([err, 0, err / 2, 0, 0.05 * (1 - frac), 0])
         f_e.append([0, 0, -3.0 if 40 < t < 90 else -0.3, 0, 0, 0])
@@ -67,7 +67,7 @@ def _episode(cfg, kind):
 
 def _returns(cfg, gamma=None):
     out = {}
-    for kind in ("seat_early", "seat_late", "hover", "trip"):
+    for kind in ("seat_early", "seat_late", "hover", "stall", "trip"):
         r = _episode(cfg, kind)
         w = np.ones_like(r) if gamma is None else gamma ** np.arange(len(r))
         out[kind] = float(np.sum(w * r))
@@ -79,7 +79,7 @@ def test_return_makes_seating_early_optimal(gamma):
     ret = _returns(R.RewardConfig(), gamma)
     table = " | ".join(f"{k} {v:8.2f}" for k, v in ret.items())
     print(f"\nreturn (discount {gamma}): {table}")
-    assert ret["seat_early"] > ret["seat_late"] > ret["hover"] > ret["trip"], table
+    assert ret["seat_early"] > ret["seat_late"] > ret["hover"] > ret["stall"] > ret["trip"], table
 
 
 def test_literal_eq1_makes_hovering_optimal():

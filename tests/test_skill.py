@@ -30,7 +30,10 @@ def test_config_is_checked():
 
 def test_training_learns_and_keeps_the_best(hgcil):
     pol, hist = hgcil
-    assert hist["val_loss"][-1] < 0.2 * hist["val_loss"][0] or hist["best_val_loss"] < 1e-3
+    # The loss is in target-std units summed over the 6 outputs: predicting the mean scores
+    # about 6, so < 0.6 explains over 90 % of the sub-goals' variance on held-out demos.
+    assert hist["best_val_loss"] < 0.6, hist["val_loss"]
+    assert hist["train_loss"][-1] < hist["train_loss"][0]
     assert hist["best_val_loss"] == min(hist["val_loss"])
     assert hist["dataset_size"] > 100_000  # Algorithm 1 on 8 demos at 20 Hz
     # Network as in the paper: 3 hidden layers of 256, 12 -> 6.

@@ -30,10 +30,12 @@ sub-goals). Reward is the paper's eq. (1) (:mod:`hybrid_assembly.reward`), its t
 ``goal_tol_rot`` of ``p_h``), on excessive force (fail-safe, gamma = -50), on a non-finite
 state, or after ``episode_length`` steps.
 
-The class implements Brax's ``Env`` interface, so ``brax.envs.wrappers.training.wrap`` and
-Brax's trainers run on it unchanged. All per-env state (physics, controller, target, sensor
-zero and bias, noise key, step count) is in ``pipeline_state``, which Brax's
-``AutoResetWrapper`` swaps out as a whole.
+The class implements Brax's ``Env`` interface, so Brax's wrappers and trainers run on it. All
+per-env state (physics, controller, target, sensor zero and bias, noise key, step count) is in
+``pipeline_state``. For Brax's trainers pass ``wrap_env_fn=hybrid_assembly.brax_training.wrap``:
+it reports the env's own time limit as a truncation (this env's ``done`` covers timeouts too)
+and resets a finished slot to a fresh start with fresh sensor noise, where Brax's
+``AutoResetWrapper`` would replay the slot's first state.
 """
 
 from __future__ import annotations
@@ -91,6 +93,8 @@ class LInsertionConfig:
     """Half-width of a uniform per-episode sensor offset after zeroing (force, torque)."""
     obs_vel_scale: tuple[float, ...] = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
     """Twist that maps to 1 in the observation [m/s, rad/s]."""
+    obs_last_action: bool = True
+    """Append the last action to the observation."""
 
     def __post_init__(self):
         action_spaces.get_action_space(self.action_space)
@@ -348,7 +352,7 @@ class LInsertion(brax_base.Env):
             p_dot / jnp.asarray(cfg.obs_vel_scale),
             spatial.pose_error(p, jnp.zeros(6)) / p_max,
             jnp.asarray(step, jnp.float32)[None] / cfg.episode_length,
-            last_action,
+            last_action if cfg.obs_last_action else jnp.zeros((0,), jnp.float32),
         ])
         return jnp.nan_to_num(obs, nan=0.0, posinf=10.0, neginf=-10.0)
 
