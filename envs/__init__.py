@@ -47,7 +47,7 @@ def load(name: str, config: Any = None, config_overrides: dict[str, Any] | None 
 
 
 def _register_builtin() -> None:
-    from envs import l_insertion
+    from hybrid_assembly.envs import l_insertion
 
     register("l_insertion", l_insertion.LInsertion, l_insertion.default_config)
 

@@ -29,4 +29,13 @@ with _contextlib.redirect_stdout(_buf):
     import mujoco.mjx  # noqa: E402,F401
 _sys.stdout.write("".join(line for line in _buf.getvalue().splitlines(True) if "warp" not in line.lower()))
 
+# envs/ and experiments/ sit beside this package in the source tree and are installed as
+# hybrid_assembly.envs / hybrid_assembly.experiments (pyproject's package-dir). From a source
+# checkout that is on sys.path without being installed (PYTHONPATH=. on the GPU image), map them
+# the same way; an installed wheel has them inside the package and skips this.
+_src = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
+if (_os.path.isfile(_os.path.join(_src, "pyproject.toml")) and _os.path.isdir(_os.path.join(_src, "envs"))
+        and not _os.path.isdir(_os.path.join(_os.path.dirname(_os.path.abspath(__file__)), "envs"))):
+    __path__.append(_src)  # noqa: F821  (the package's own search path)
+
 __version__ = "0.1.0"

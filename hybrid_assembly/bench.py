@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-import envs
+from hybrid_assembly import envs
 from hybrid_assembly import scripted
 
 

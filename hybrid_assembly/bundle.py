@@ -52,7 +52,7 @@ class Bundle:
 
     @property
     def env_config(self):
-        from envs.l_insertion import env as env_lib
+        from hybrid_assembly.envs.l_insertion import env as env_lib
 
         return configs.from_dict(env_lib.LInsertionConfig, self.meta["env"], "bundle.json:env")
 

@@ -131,7 +131,7 @@ class BenchEnv:
 
 
 def cmd_env_info(a: EnvInfo) -> int:
-    import envs
+    from hybrid_assembly import envs
     from hybrid_assembly import envtools
 
     env = envs.load(a.env, config_overrides=_overrides(a.action_space, a.clearance, a.friction, a.set))
@@ -143,7 +143,7 @@ def cmd_env_rollout(a: EnvRollout) -> int:
     import jax
     import numpy as np
 
-    import envs
+    from hybrid_assembly import envs
     from hybrid_assembly import envtools, scripted
 
     ov = _overrides(a.action_space, a.clearance, a.friction, a.set)
@@ -306,7 +306,7 @@ class ExperimentBaselines:
 
 
 def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
-    from experiments import baselines
+    from hybrid_assembly.experiments import baselines
     from hybrid_assembly import train
 
     ov = {"seed": a.seed, **_assignments(a.set)}
@@ -436,7 +436,7 @@ class DeployRun:
     """Replay an exported bundle on the UR3e (native MuJoCo on the CPU, or ur-rtde) at 500 Hz / 20 Hz."""
 
     bundle: pathlib.Path = ASSETS_DIR / "bundles" / "hgcil_sac_p14"
-    """Bundle folder (hybrid-assembly export); default: the shipped GPU-trained bundle."""
+    """Bundle folder (hybrid-assembly export); default: the shipped bundle (trained by the paper preset on the CPU)."""
     episodes: int = 1
     """Episodes, each from a start pose of the paper's distribution."""
     seed: int = 0
@@ -625,7 +625,7 @@ def cmd_sweep(a: Sweep) -> int:
 
 
 def _curves(which: str, a: ExperimentCurves) -> int:
-    from experiments import learning_curves
+    from hybrid_assembly.experiments import learning_curves
     from hybrid_assembly import train
 
     base = {**train.PRESETS[a.preset], **_assignments(a.set)}
@@ -694,7 +694,7 @@ def cmd_skill_eval(a: SkillEval) -> int:
     import jax
     import numpy as np
 
-    import envs
+    from hybrid_assembly import envs
     from hybrid_assembly import demos_io, hierarchy, skill
 
     pol = skill.load(a.policy)
@@ -721,7 +721,7 @@ def cmd_skill_eval(a: SkillEval) -> int:
 
 
 def cmd_experiment_result3(a: ExperimentResult3) -> int:
-    from experiments import result3
+    from hybrid_assembly.experiments import result3
 
     result3.run(result3.Result3Config(demos=a.demos, out=a.out, trials=a.trials, skill_steps=a.skill_steps,
                                       skill_dir=a.skill_dir, seed=a.seed))

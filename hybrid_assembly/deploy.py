@@ -32,8 +32,8 @@ import mujoco
 import numpy as np
 from flax import struct
 
-from envs.l_insertion import env as env_lib
-from envs.l_insertion import scene as scene_lib
+from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from hybrid_assembly import action_spaces, controller, guidance
 from hybrid_assembly import bundle as bundle_lib
 
@@ -505,7 +505,7 @@ class VideoRecorder:
 def make_mjx_evaluate(b: bundle_lib.Bundle, noise: bool = False):
     """Jitted ``evaluate(keys) -> dict`` of the bundle's policy in the MJX env (the training
     side of the sim-to-sim check): success, time to insert, peak force per episode."""
-    import envs
+    from hybrid_assembly import envs
 
     cfg = b.env_config
     if not noise:

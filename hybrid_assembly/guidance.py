@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs import base as brax_base
 
-from envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly import hierarchy, skill
 
 FRAMEWORKS = ("hgcil", "gcbc", "bc", "recorded", "vanilla")

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly import action_spaces, skill
 
 

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly import action_spaces
 
 MM = 1e-3
@@ -200,7 +200,7 @@ def contact_rich_logs(noise: bool = True):
     followed by 2 s pressed 1 mm into the seat. Returns ``(env, initial_state, {kind: log})``
     with the per-step logs of :func:`make_rollout` as numpy arrays.
     """
-    import envs
+    from hybrid_assembly import envs
 
     ov = {"start_range": (0.0,) * 6, "failsafe.force_limit": 1e4, "failsafe.torque_limit": 1e4,
           "episode_length": 10_000}

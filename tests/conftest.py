@@ -16,7 +16,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-import envs  # noqa: E402
+from hybrid_assembly import envs  # noqa: E402
 import hybrid_assembly  # noqa: E402,F401  (XLA flags before JAX starts)
 
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from brax.envs.wrappers import training
 
-import envs
-from envs.l_insertion import randomize
+from hybrid_assembly import envs
+from hybrid_assembly.envs.l_insertion import randomize
 
 
 def test_brax_training_wrappers_with_domain_randomisation():

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
+from hybrid_assembly import envs
 from hybrid_assembly import bundle, cli, deploy, guidance
 
 

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
-from envs.l_insertion import LInsertionConfig, measure_state, set_target
+from hybrid_assembly import envs
+from hybrid_assembly.envs.l_insertion import LInsertionConfig, measure_state, set_target
 from hybrid_assembly import action_spaces
 
 

@@ -2,7 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import envs
+from hybrid_assembly import envs
 from hybrid_assembly import action_spaces, ur3e
 from hybrid_assembly import failsafe as F
 

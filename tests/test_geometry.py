@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-import envs
-from envs.l_insertion import scene
+from hybrid_assembly import envs
+from hybrid_assembly.envs.l_insertion import scene
 from hybrid_assembly import scripted
 
 

@@ -10,7 +10,7 @@ import pathlib
 import numpy as np
 import pytest
 
-import envs
+from hybrid_assembly import envs
 from hybrid_assembly import bundle, hierarchy, paths, skill, train
 
 

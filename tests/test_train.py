@@ -144,7 +144,17 @@ def test_resume_refuses_a_mismatched_config(full_run, tmp_path):
 
 def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path):
     run_dir, res = full_run
-    out = bundle.export_run(run_dir / "full", tmp_path / "bundle", log=lambda s: None)
+    # The default picks the best evaluated checkpoint on disk (success, then return).
+    history = res.history
+    on_disk = {int(p.name) for p in (run_dir / "full" / "checkpoints").iterdir() if p.name.isdigit()}
+    evals = [r for r in history if r["epoch"] in on_disk and r["eval_success"] == r["eval_success"]]
+    best = max(evals, key=lambda r: (r["eval_success"], r["eval_return"], r["epoch"]))
+    b_best = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "best", log=lambda s: None))
+    assert b_best.meta["provenance"]["epoch"] == best["epoch"]
+    with pytest.raises(bundle.BundleError, match="no checkpoint of epoch 99"):
+        bundle.export_run(run_dir / "full", tmp_path / "x", log=lambda s: None, epoch=99)
+    # The last checkpoint is the trained state: the bundle's actor is the trainer's.
+    out = bundle.export_run(run_dir / "full", tmp_path / "bundle", log=lambda s: None, epoch="last")
     b = bundle.load(out)
     assert b.framework == "hgcil" and b.subgoal_every == 50 and b.env_config == tiny_config().env
     assert b.meta["action_space"] == "P-14" and b.meta["policy_dt"] == pytest.approx(0.05)

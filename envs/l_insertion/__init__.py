@@ -1,6 +1,6 @@
 """The L-insertion task (paper Fig. 3): a UR3e inserts an L-shaped part into its fixture."""
 
-from envs.l_insertion.env import (
+from hybrid_assembly.envs.l_insertion.env import (
     LInsertion,
     LInsertionConfig,
     LInsertionState,

@@ -51,7 +51,7 @@ from brax.envs import base as brax_base
 from flax import struct
 from mujoco import mjx
 
-from envs.l_insertion import scene as scene_lib
+from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from hybrid_assembly import action_spaces, controller, failsafe, ik, reward, spatial, ur3e
 
 

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from envs.l_insertion import scene as scene_lib
+from hybrid_assembly.envs.l_insertion import scene as scene_lib
 
 
 @dataclasses.dataclass(frozen=True)
