@@ -23,11 +23,10 @@ import pathlib
 
 import mujoco
 import numpy as np
-
-from hybrid_assembly import envs
-import hybrid_assembly  # noqa: F401
 from hybrid_assembly.envs.l_insertion import scene
-from hybrid_assembly import scripted
+
+import hybrid_assembly  # noqa: F401
+from hybrid_assembly import envs, scripted
 
 SETTINGS = [(1, 1), (1, 3), (2, 3), (2, 6), (3, 6), (4, 6), (6, 10), (10, 20), (100, 50)]
 

@@ -24,8 +24,7 @@ import time
 import jax
 import numpy as np
 
-from hybrid_assembly import envs
-from hybrid_assembly import demos_io, hierarchy, skill
+from hybrid_assembly import demos_io, envs, hierarchy, skill
 from hybrid_assembly.paths import ASSETS_DIR
 
 

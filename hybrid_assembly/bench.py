@@ -31,8 +31,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from hybrid_assembly import envs
-from hybrid_assembly import scripted
+from hybrid_assembly import envs, scripted
 
 
 def git_sha() -> str:

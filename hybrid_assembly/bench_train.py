@@ -16,7 +16,6 @@ import pathlib
 import tempfile
 import time
 
-
 from hybrid_assembly import bench, runs, train
 
 

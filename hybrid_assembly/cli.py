@@ -131,8 +131,7 @@ class BenchEnv:
 
 
 def cmd_env_info(a: EnvInfo) -> int:
-    from hybrid_assembly import envs
-    from hybrid_assembly import envtools
+    from hybrid_assembly import envs, envtools
 
     env = envs.load(a.env, config_overrides=_overrides(a.action_space, a.clearance, a.friction, a.set))
     print(envtools.model_summary(env))
@@ -143,8 +142,7 @@ def cmd_env_rollout(a: EnvRollout) -> int:
     import jax
     import numpy as np
 
-    from hybrid_assembly import envs
-    from hybrid_assembly import envtools, scripted
+    from hybrid_assembly import envs, envtools, scripted
 
     ov = _overrides(a.action_space, a.clearance, a.friction, a.set)
     if not a.randomize_start:
@@ -306,8 +304,8 @@ class ExperimentBaselines:
 
 
 def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
-    from hybrid_assembly.experiments import baselines
     from hybrid_assembly import train
+    from hybrid_assembly.experiments import baselines
 
     ov = {"seed": a.seed, **_assignments(a.set)}
     cfg = train.make_config(a.preset, ov)
@@ -625,8 +623,8 @@ def cmd_sweep(a: Sweep) -> int:
 
 
 def _curves(which: str, a: ExperimentCurves) -> int:
-    from hybrid_assembly.experiments import learning_curves
     from hybrid_assembly import train
+    from hybrid_assembly.experiments import learning_curves
 
     base = {**train.PRESETS[a.preset], **_assignments(a.set)}
     cfg = learning_curves.CurvesConfig(out=a.out, seeds=a.seeds,
@@ -694,8 +692,7 @@ def cmd_skill_eval(a: SkillEval) -> int:
     import jax
     import numpy as np
 
-    from hybrid_assembly import envs
-    from hybrid_assembly import demos_io, hierarchy, skill
+    from hybrid_assembly import demos_io, envs, hierarchy, skill
 
     pol = skill.load(a.policy)
     train, _ = skill.split_demos(demos_io.load_dir(a.demos))

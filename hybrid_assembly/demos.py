@@ -28,9 +28,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly import envs
+from hybrid_assembly import action_spaces, demos_io, envs, scripted
 from hybrid_assembly.envs.l_insertion import measure_state
-from hybrid_assembly import action_spaces, demos_io, scripted
 
 MM = 1e-3
 

@@ -32,10 +32,10 @@ import mujoco
 import numpy as np
 from flax import struct
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
-from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from hybrid_assembly import action_spaces, controller, guidance
 from hybrid_assembly import bundle as bundle_lib
+from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.l_insertion import scene as scene_lib
 
 
 def model_digest(scene_cfg: scene_lib.SceneConfig) -> str:

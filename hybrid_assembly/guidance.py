@@ -28,8 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs import base as brax_base
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly import hierarchy, skill
+from hybrid_assembly.envs.l_insertion import env as env_lib
 
 FRAMEWORKS = ("hgcil", "gcbc", "bc", "recorded", "vanilla")
 """Names accepted by :class:`GuidedEnv` (and ``--framework``)."""

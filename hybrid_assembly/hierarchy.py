@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly import action_spaces, skill
+from hybrid_assembly.envs.l_insertion import env as env_lib
 
 
 def score(p: jnp.ndarray, p_h: jnp.ndarray, lam_pos: float = 20.0, lam_rot: float = 3.0) -> jnp.ndarray:

@@ -21,8 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly import action_spaces
+from hybrid_assembly.envs.l_insertion import env as env_lib
 
 MM = 1e-3
 

@@ -32,9 +32,8 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from hybrid_assembly import envs
+from hybrid_assembly import demos_io, envs, guidance, paths, replay, rollout, sac, skill
 from hybrid_assembly.envs.l_insertion import env as env_lib
-from hybrid_assembly import demos_io, guidance, paths, replay, rollout, sac, skill
 from hybrid_assembly.replay import Transition
 
 

@@ -8,6 +8,7 @@ Run: ``python scripts/export_assets.py``.
 import pathlib
 
 from hybrid_assembly.envs.l_insertion import scene
+
 from hybrid_assembly.paths import ASSETS_DIR
 
 OUT = pathlib.Path(ASSETS_DIR) / "ur3e_l_insertion.xml"

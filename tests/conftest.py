@@ -16,8 +16,8 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-from hybrid_assembly import envs  # noqa: E402
 import hybrid_assembly  # noqa: E402,F401  (XLA flags before JAX starts)
+from hybrid_assembly import envs  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,6 @@
 import mujoco
-
 from hybrid_assembly.envs.l_insertion import scene
+
 from hybrid_assembly.paths import ASSETS_DIR
 
 

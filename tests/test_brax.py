@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.envs.wrappers import training
+from hybrid_assembly.envs.l_insertion import randomize
 
 from hybrid_assembly import envs
-from hybrid_assembly.envs.l_insertion import randomize
 
 
 def test_brax_training_wrappers_with_domain_randomisation():

@@ -8,8 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hybrid_assembly import envs
-from hybrid_assembly import bundle, cli, deploy, guidance
+from hybrid_assembly import bundle, cli, deploy, envs, guidance
 
 
 @pytest.fixture(scope="module")

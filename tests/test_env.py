@@ -4,10 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from hybrid_assembly import envs
 from hybrid_assembly.envs.l_insertion import LInsertionConfig, measure_state, set_target
-from hybrid_assembly import action_spaces
+
+from hybrid_assembly import action_spaces, envs
 
 
 def test_registry():

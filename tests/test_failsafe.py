@@ -2,8 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly import envs
-from hybrid_assembly import action_spaces, ur3e
+from hybrid_assembly import action_spaces, envs, ur3e
 from hybrid_assembly import failsafe as F
 
 RANGE = jnp.asarray(ur3e.JOINT_RANGE)

@@ -18,9 +18,10 @@ def test_only_the_project_namespace_is_installed():
 
 
 def test_envs_and_experiments_import_under_the_namespace():
-    from hybrid_assembly import envs
     from hybrid_assembly.envs.l_insertion import env as env_lib
     from hybrid_assembly.experiments import baselines
+
+    from hybrid_assembly import envs
 
     assert envs.names() == ["l_insertion"]
     assert env_lib.__name__ == "hybrid_assembly.envs.l_insertion.env"

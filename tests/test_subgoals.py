@@ -10,8 +10,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from hybrid_assembly import envs
-from hybrid_assembly import bundle, hierarchy, paths, skill, train
+from hybrid_assembly import bundle, envs, hierarchy, paths, skill, train
 
 
 def _starts(n=8, seed=0):

@@ -1,7 +1,7 @@
 import mujoco
 import numpy as np
-
 from hybrid_assembly.envs.l_insertion import scene
+
 from hybrid_assembly import ur3e
 
 

@@ -49,9 +49,9 @@ import mujoco
 import numpy as np
 from brax.envs import base as brax_base
 from flax import struct
+from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from mujoco import mjx
 
-from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from hybrid_assembly import action_spaces, controller, failsafe, ik, reward, spatial, ur3e
 
 

@@ -23,7 +23,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-
 from hybrid_assembly.envs.l_insertion import scene as scene_lib
 
 
