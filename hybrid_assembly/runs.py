@@ -249,6 +249,26 @@ def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs
     return _run(cfg, run_dir, log, max_epochs, resume=True)
 
 
+_COMPILED: dict[int, tuple] = {}
+
+
+def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
+    """The trainer's epoch and evaluation compiled ahead of time (once per cached trainer), so
+    the wait before the first progress line is named and timed."""
+    key = id(trainer)
+    if key not in _COMPILED:
+        log(f"compiling the training epoch ({cfg.steps_per_epoch} steps of {cfg.num_envs} envs x {cfg.num_seeds} "
+            f"seed(s), {cfg.updates_per_step} updates each) and the evaluation ({cfg.eval_envs} episodes) with XLA ...")
+        tc = time.perf_counter()
+        run_epoch = trainer.epoch.lower(ts).compile()
+        log(f"  training epoch compiled in {time.perf_counter() - tc:.0f} s")
+        tc = time.perf_counter()
+        run_eval = trainer.evaluate.lower(ts).compile()
+        log(f"  evaluation compiled in {time.perf_counter() - tc:.0f} s")
+        _COMPILED[key] = (trainer, run_epoch, run_eval)  # the trainer is kept so its id stays unique
+    return _COMPILED[key][1:]
+
+
 def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume: bool,
          max_wall_s: float | None = None) -> RunResult:
     t0 = time.perf_counter()
@@ -287,17 +307,11 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
     from tensorboardX import SummaryWriter
 
     writer = SummaryWriter(str(run_dir / "tb"))
+    # The resolved config as text (TensorBoard's Text tab), so a curve can be traced to its settings.
+    writer.add_text("config", "```\n" + json.dumps(configs.to_dict(cfg), indent=1, default=str) + "\n```", 0)
     end = cfg.num_epochs if max_epochs is None else min(cfg.num_epochs, start_epoch + max_epochs)
     epoch = start_epoch
-    # Compile ahead of time, so the wait before the first progress line is named and timed.
-    log(f"compiling the training epoch ({cfg.steps_per_epoch} steps of {cfg.num_envs} envs x {cfg.num_seeds} seed(s), "
-        f"{cfg.updates_per_step} updates each) and the evaluation ({cfg.eval_envs} episodes) with XLA ...")
-    tc = time.perf_counter()
-    run_epoch = trainer.epoch.lower(ts).compile()
-    log(f"  training epoch compiled in {time.perf_counter() - tc:.0f} s")
-    tc = time.perf_counter()
-    run_eval = trainer.evaluate.lower(ts).compile()
-    log(f"  evaluation compiled in {time.perf_counter() - tc:.0f} s")
+    run_epoch, run_eval = _compiled(trainer, ts, cfg, log)
     durations: list[float] = []
     progress = _progress_bar(end - start_epoch)
     try:

@@ -4,9 +4,14 @@ A sweep file is JSON::
 
     {
       "out": "runs/sweep",                       (optional; --out wins)
+      "preset": "paper",                         (optional; a train preset, default cpu)
       "base": {"num_envs": 16, "total_steps": 20000},   dotted TrainConfig paths -> values
       "grid": {"env.action_space": ["P-9", "P-14"], "seed": [0, 1, 2]}
     }
+
+The base config is the preset with ``base`` applied on top, then each grid point's values.
+``experiments/sweep_action_spaces.json`` is an example (Result 1's action spaces at the
+paper's budget).
 
 Every grid point becomes a run directory ``out/<name>``; grid points that differ only in a
 contiguous run of ``seed`` values are one program with ``num_seeds`` vmapped seeds (seed
@@ -55,9 +60,11 @@ def load_spec(path: pathlib.Path) -> dict:
         spec = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not valid JSON ({e})") from None
-    unknown = sorted(set(spec) - {"out", "base", "grid"})
+    unknown = sorted(set(spec) - {"out", "preset", "base", "grid"})
     if unknown:
-        raise ValueError(f"{path}: unknown keys {unknown} (expected out, base, grid)")
+        raise ValueError(f"{path}: unknown keys {unknown} (expected out, preset, base, grid)")
+    if "preset" in spec and spec["preset"] not in train.PRESETS:
+        raise ValueError(f"{path}: unknown preset {spec['preset']!r}; choose one of {sorted(train.PRESETS)}")
     grid = spec.get("grid", {})
     if not isinstance(grid, dict) or any(not isinstance(v, list) or not v for v in grid.values()):
         raise ValueError(f"{path}: 'grid' must map field paths to non-empty lists")
@@ -66,7 +73,7 @@ def load_spec(path: pathlib.Path) -> dict:
 
 def expand(spec: dict) -> list[Variant]:
     """The sweep's programs, seeds folded into ``num_seeds`` where they are contiguous."""
-    base_cfg = configs.override(train.TrainConfig(), spec.get("base", {}))
+    base_cfg = train.make_config(spec.get("preset", "cpu"), spec.get("base", {}))
     grid = dict(spec.get("grid", {}))
     seeds = grid.pop("seed", [base_cfg.seed])
     keys = [configs.resolve_path(base_cfg, k) for k in grid]

@@ -85,10 +85,11 @@ class TrainConfig:
     """Epochs between evaluations (and the last epoch always)."""
     eval_envs: int = 8
     """Evaluation episodes (deterministic policy, fixed start poses)."""
-    checkpoint_every: int = 4
-    """Epochs between checkpoints (and the last epoch always)."""
-    keep_checkpoints: int = 2
-    """Checkpoints kept on disk."""
+    checkpoint_every: int = 10
+    """Epochs between checkpoints (and the last epoch always); with ``eval_every`` equal, every
+    evaluated state is on disk for ``export`` to pick the best of."""
+    keep_checkpoints: int = 3
+    """Checkpoints kept on disk (the newest)."""
     success_target: float = 0.9
     """Evaluation success rate whose first crossing is reported (wall-clock to target)."""
 

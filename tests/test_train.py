@@ -107,7 +107,8 @@ def test_run_outputs(full_run):
     final = json.loads((d / "final.json").read_text())
     assert set(final["final_eval"]) == set(train.EVAL_KEYS)
     assert 0.0 <= final["final_success_mean"] <= 1.0
-    assert any(p.name.startswith("events.out.tfevents") for p in (d / "tb").iterdir())
+    events = [p for p in (d / "tb").iterdir() if p.name.startswith("events.out.tfevents")]
+    assert events and any(b"config" in p.read_bytes() and b"total_steps" in p.read_bytes() for p in events)
     assert (d / "curves.png").read_bytes()[:4] == b"\x89PNG"
     cfg = json.loads((d / "config.json").read_text())
     assert cfg["format"] == "hybrid-assembly-run" and cfg["config"]["env"]["scene"]["collisions"] is False
@@ -190,11 +191,21 @@ def test_cli_train_resume_and_export(full_run, tmp_path, capsys):
     assert cli.main(["train", "--preset", "tiny", "--out", str(d), "--skill", str(run_dir / "full" / "skill")]) == 0
     out = capsys.readouterr().out
     assert "epoch    3/3" in out and "eval success" in out and "exported seed 0" in out
+    assert "ETA 0:00]" in out  # the progress line's estimate of the time left
     assert (d / "bundle" / "bundle.json").exists()
     assert cli.main(["train", "--resume", str(d)]) == 2
     assert "nothing to resume" in capsys.readouterr().err
     assert cli.main(["export", str(tmp_path / "missing")]) == 2
     assert "not a training run" in capsys.readouterr().err
+
+
+def test_sweep_file_preset_and_example():
+    from hybrid_assembly import sweep
+
+    example = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "sweep_action_spaces.json"
+    vs = sweep.expand(sweep.load_spec(example))
+    assert [v.config.env.action_space for v in vs] == ["P-9", "P-14", "P-19", "P-24"]
+    assert all(v.config.total_steps == 100_000 and v.config.num_seeds == 3 and v.config.eval_every == 50 for v in vs)
 
 
 def test_sweep_groups_seeds_and_resumes(tmp_path, full_run):
