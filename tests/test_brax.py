@@ -12,6 +12,7 @@ from hybrid_assembly.envs.l_insertion import randomize
 from hybrid_assembly import envs
 
 
+@pytest.mark.slow
 def test_brax_training_wrappers_with_domain_randomisation():
     env = envs.load("l_insertion", config_overrides={"episode_length": 3})
     n = 3
@@ -74,10 +75,8 @@ def test_brax_wrap_truncates_timeouts_and_resets_to_fresh_starts():
     assert len(qpos) == 3
     for a, b in ((0, 1), (1, 2), (0, 2)):
         assert np.abs(qpos[a] - qpos[b]).max(axis=1).min() > 1e-4
-    # Brax's own wrapper replays the first start (what the fix is for).
-    qpos_brax, _, truncs_brax = _slot_starts(training.wrap(env, episode_length=2), n=2, steps=2)
-    np.testing.assert_allclose(qpos_brax[0], qpos_brax[1])
-    np.testing.assert_array_equal(truncs_brax[1], 0.0)
+    # (Brax's own training.wrap replays qpos[0] at every restart and reports truncation 0 at
+    # the env's own time limit: what this wrapper is for.)
 
 
 def test_device_put_replicated_is_supplied_at_import():

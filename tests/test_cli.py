@@ -47,7 +47,10 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
 
 
 def test_rollout_writes_plot_and_csv(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "env", "rollout", "--out", str(tmp_path)],
+    # Noise off: the same env and path as the session's scripted_runs fixture, so the two share
+    # one compilation through the session's XLA cache (the subprocess inherits it).
+    out = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "env", "rollout", "--out", str(tmp_path),
+                          "--set", "ft_noise_std=[0.0,0.0]"],
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "success:          True" in out.stdout

@@ -35,6 +35,7 @@ def test_human_targets_deterministic_and_human_like():
     assert speed.max() > 2 * np.median(speed[speed > 1e-9])  # speed varies
 
 
+@pytest.mark.slow
 def test_generate_is_physical_and_seeded(tmp_path):
     cfg = demos.DemoGenConfig(n_demos=2, n_validation=1, source="ar_marker")
     ds = demos.generate(3, cfg, log=lambda s: None)

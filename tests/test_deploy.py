@@ -192,11 +192,7 @@ def test_cli_deploy_run_eval_plot(tiny_bundle, tmp_path, capsys):
     assert cli.main(["deploy", "plot", "--logs", str(out / "episode_000.npz"), str(out / "episode_001.npz"),
                      "--out", str(tmp_path / "f.png")]) == 0
     assert (tmp_path / "f.png").exists()
-    assert cli.main(["deploy", "eval", "--bundle", str(path), "--episodes", "2", "--out", str(tmp_path / "ev")]) == 0
-    text = capsys.readouterr().out
-    assert "| MJX (training) |" in text and "| MuJoCo CPU (deploy wrapper) |" in text
-    rows = (tmp_path / "ev" / "sim_to_sim.csv").read_text().splitlines()
-    assert len(rows) == 3 and rows[0].startswith("episode,mjx_success")
+    # deploy eval (MJX against the CPU wrapper) runs in tests/test_slow.py on the shipped bundle.
     assert cli.main(["deploy", "run", "--bundle", str(tmp_path)]) == 2
     assert "no bundle.json" in capsys.readouterr().err
 

@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from hybrid_assembly import action_spaces, envs, ur3e
 from hybrid_assembly import failsafe as F
@@ -34,6 +35,7 @@ def test_force_exceeded():
     assert bool(F.force_exceeded(jnp.array([0, 0, 0, 0, 3.5, 0.0]), 30.0, 3.0))
 
 
+@pytest.mark.slow
 def test_force_failsafe_ends_the_episode():
     """The straight line presses on the lip with about 13 N (the lead cap keeps it under the
     default 30 N). With the force limit at 8 N the check stops the arm there and pays -50."""
@@ -50,6 +52,7 @@ def test_force_failsafe_ends_the_episode():
     assert res.reward[end] < -45.0  # the trip's -50 dominates the step's dense terms
 
 
+@pytest.mark.slow
 def test_ik_failsafe_skips_commands():
     """With an impossible IK tolerance every command is refused: counted, and the arm holds."""
     env = envs.load("l_insertion", config_overrides={"failsafe.ik_tol": -1.0, "start_range": (0.0,) * 6})
@@ -60,6 +63,7 @@ def test_ik_failsafe_skips_commands():
     np.testing.assert_allclose(s1.pipeline_state.data.qpos, s0.pipeline_state.data.qpos, atol=2e-4)
 
 
+@pytest.mark.slow
 def test_joint_velocity_failsafe_scales_steps():
     """With a 0.05 rad/s speed limit the servo targets move at most 0.1 mrad per 2 ms tick."""
     env = envs.load("l_insertion", config_overrides={"failsafe.speed_limit": (0.05,) * 6, "start_range": (0.0,) * 6})

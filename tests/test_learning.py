@@ -28,6 +28,7 @@ VARIANT = {
     "updates_per_step": 16,
     "learning_starts": 640,
     "sac.hidden": (64, 64),
+    "replay_capacity": 8_000,
     "eval_envs": 16,
     "eval_every": 4,
     "checkpoint_every": 12,

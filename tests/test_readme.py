@@ -18,6 +18,7 @@ def test_readme_has_the_snippets():
     assert len(s) >= 2 and "brax_training.wrap" in s[0] and "ppo.train" in s[1]
 
 
+@pytest.mark.slow
 def test_readme_env_snippet_runs(capsys):
     exec(compile(_snippets()[0], "README.md snippet 1", "exec"), {})
     assert "(64, 34) (64,)" in capsys.readouterr().out

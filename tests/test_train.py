@@ -208,6 +208,7 @@ def test_sweep_file_preset_and_example():
     assert all(v.config.total_steps == 100_000 and v.config.num_seeds == 3 and v.config.eval_every == 50 for v in vs)
 
 
+@pytest.mark.slow
 def test_sweep_groups_seeds_and_resumes(tmp_path, full_run):
     from hybrid_assembly import sweep
 
@@ -278,3 +279,25 @@ print("RESULT" + json.dumps({{"devices": len(leaf.sharding.device_set), "mesh": 
     np.testing.assert_allclose(res["critic"], want["critic"], rtol=1e-3)
     with pytest.raises(ValueError, match="local devices exist"):
         train.make_mesh(4, num_devices=len(jax.local_devices()) + 1)
+
+
+def test_consecutive_episodes_of_a_slot_start_differently(full_run):
+    """Finished envs restart from fresh resets (new start pose, new sensor-noise key): the
+    sensor zero taken at reset, which depends on the start's orientation, differs between
+    consecutive episodes of every slot."""
+    run_dir, _ = full_run
+    cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"))
+    pol, _ = train.trajectory_level(cfg, None, log=lambda s: None)
+    tr = runs.get_trainer(cfg, pol, None)
+    ts = tr.init(0)
+    records = []
+    for _ in range(7):  # 28 steps of 12-step episodes: every slot restarts twice
+        ts, _ = tr.epoch(ts)
+        ps = ts.env_state.pipeline_state
+        records.append((np.asarray(ps.step)[0], np.asarray(ps.ft_zero)[0]))
+    restarts = 0
+    for (s0, z0), (s1, z1) in zip(records, records[1:]):
+        new = s1 < s0
+        restarts += int(new.sum())
+        assert (np.abs(z1[new] - z0[new]).max(axis=-1) > 1e-6).all()
+    assert restarts >= 2 * cfg.num_envs
