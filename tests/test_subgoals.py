@@ -5,7 +5,6 @@ lip by 1.0-2.8 mm), and it ends within the success tolerance. Fixed starts from 
 distribution; several skill seeds (slow)."""
 
 import dataclasses
-import pathlib
 
 import numpy as np
 import pytest
