@@ -68,10 +68,10 @@ def run(cfg: train.TrainConfig, frameworks=("hgcil", "vanilla", "recorded"), act
         keys = train.eval_keys(cfg.seed, starts)
         v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
 
-        def one(a):
+        def one(a, v_step=v_step, v_reset=v_reset, keys=keys, dt=genv.dt):
             res = rollout.run_episodes(v_step, lambda st: jnp.broadcast_to(a, (starts, a.shape[0])), v_reset(keys),
                                        cfg.env.episode_length)
-            return rollout.summarize(res, genv.dt)
+            return rollout.summarize(res, dt)
 
         t0 = time.perf_counter()
         out = jax.device_get(jax.jit(jax.vmap(one))(acts))

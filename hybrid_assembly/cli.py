@@ -555,7 +555,8 @@ def cmd_deploy_eval(a: DeployEval) -> int:
     print("\n| simulator | success | time to insert [s] | peak force, mean / max [N] |\n|---|---|---|---|")
     for name, key in (("MJX (training)", "mjx"), ("MuJoCo CPU (deploy wrapper)", "cpu_mujoco")):
         r = summary[key]
-        print(f"| {name} | {r['success_rate']:.0%} | {fmt(r['time_to_insert_s'], '.2f')} | {fmt(r['peak_force_n'], '.1f')} / {fmt(r['max_peak_force_n'], '.1f')} |")
+        print(f"| {name} | {r['success_rate']:.0%} | {fmt(r['time_to_insert_s'], '.2f')} | "
+              f"{fmt(r['peak_force_n'], '.1f')} / {fmt(r['max_peak_force_n'], '.1f')} |")
     print(f"\nwrote {a.out / 'sim_to_sim.csv'} and summary.json ({a.episodes} episodes, same start poses)")
     return 0
 
