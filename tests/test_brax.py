@@ -97,8 +97,8 @@ def test_device_put_replicated_is_supplied_at_import():
 
 @pytest.mark.slow
 def test_brax_sac_and_ppo_train_on_the_env_from_a_plain_import():
-    """Brax's own SAC and PPO train on the env with brax_training.wrap (a few steps; about 4
-    minutes on 2 CPU cores, most of it compiling the MJX step into Brax's programs)."""
+    """Brax's own SAC and PPO train on the env with brax_training.wrap (a few steps; about 10
+    minutes on 2 CPU cores, nearly all of it compiling the MJX step into Brax's programs)."""
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo
     from brax.training.agents.sac import networks as sac_networks
