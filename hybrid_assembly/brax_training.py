@@ -27,6 +27,8 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers import training as brax_wrappers
 
+from hybrid_assembly import rollout
+
 TERMINAL_METRICS = ("success", "force_violation", "nan")
 """Metrics whose being set makes an episode end terminal (no bootstrap)."""
 
@@ -64,14 +66,8 @@ class FreshAutoResetWrapper(Wrapper):
 
         def reset_done(s: State) -> State:
             fresh = self.env.reset(fresh_keys)
-
-            def pick(x, y):
-                if x.ndim == 0 or x.shape[0] != done.shape[0]:
-                    return y
-                return jnp.where(jnp.reshape(done, done.shape + (1,) * (x.ndim - 1)), x, y)
-
-            return s.replace(pipeline_state=jax.tree.map(pick, fresh.pipeline_state, s.pipeline_state),
-                             obs=jax.tree.map(pick, fresh.obs, s.obs))
+            return s.replace(pipeline_state=rollout.where_done(done, fresh.pipeline_state, s.pipeline_state),
+                             obs=rollout.where_done(done, fresh.obs, s.obs))
 
         state = jax.lax.cond(jnp.any(done), reset_done, lambda s: s, state)
         state.info["reset_key"] = jnp.where(done[:, None], chain, state.info["reset_key"])
