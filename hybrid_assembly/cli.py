@@ -343,6 +343,12 @@ class Train:
     """Write RUN/bundle (the deployable policy) when the run completes."""
     set: Assignments = ()
     """Any TrainConfig field as FIELD=VALUE (e.g. sac.actor_lr=1e-3 env.scene.clearance=0.0005)."""
+    wandb: bool = False
+    """Also log to Weights & Biases (needs the [wandb] extra); TensorBoard files are always written."""
+    wandb_project: str = "hybrid-assembly"
+    """W&B project."""
+    wandb_mode: Literal["offline", "online"] = "offline"
+    """offline: written under RUN/wandb with no network or account (upload later with 'wandb sync'); online: streamed."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -357,6 +363,20 @@ class Export:
     """Which vmapped seed (default: the best evaluation at the chosen epoch)."""
     epoch: str = "best"
     """Which checkpoint: 'best' (the best evaluation among the checkpoints on disk), 'last', or an epoch number."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckpointShow:
+    """List a run checkpoint's stored arrays by tree-path name (shape, dtype; statistics with --values), without building the trainer."""
+
+    run: tyro.conf.Positional[pathlib.Path]
+    """Run folder written by 'train'."""
+    epoch: int | None = None
+    """Which checkpoint (default: the latest on disk)."""
+    prefix: str = ""
+    """Only the leaves whose name starts with this (e.g. sac.actor_params, obs_stats)."""
+    values: bool = False
+    """Also load the selected arrays and print their mean, std, min and max."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -589,14 +609,18 @@ def _train_overrides(a: Train) -> dict:
 def cmd_train(a: Train) -> int:
     from hybrid_assembly import bundle, runs, train
 
+    from hybrid_assembly import loggers
+
+    wb = loggers.WandbSettings(project=a.wandb_project, mode=a.wandb_mode) if a.wandb else None
     try:
         if a.resume is not None:
             if _train_overrides(a) or a.preset != "cpu" or a.out != pathlib.Path("runs/train"):
-                raise SystemExit("error: --resume continues a run with its own config.json; pass no other flags")
-            res = runs.resume(a.resume)
+                raise SystemExit("error: --resume continues a run with its own config.json; pass no other flags "
+                                 "(but --wandb)")
+            res = runs.resume(a.resume, wandb=wb)
         else:
             cfg = train.make_config(a.preset, _train_overrides(a))
-            res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv})
+            res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv}, wandb=wb)
     except runs.RunError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -613,6 +637,28 @@ def cmd_export(a: Export) -> int:
     except (runs.RunError, bundle.BundleError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    return 0
+
+
+def cmd_checkpoint_show(a: CheckpointShow) -> int:
+    import numpy as np
+
+    from hybrid_assembly import runs
+
+    epoch, shapes = runs.checkpoint_metadata(a.run, a.epoch)
+    shapes = {n: v for n, v in shapes.items() if n.startswith(a.prefix)}
+    if not shapes:
+        raise ValueError(f"no stored array of {a.run} epoch {epoch} is named {a.prefix}...")
+    arrays = runs.load_checkpoint_arrays(a.run, epoch, a.prefix)[1] if a.values else {}
+    print(f"{a.run} epoch {epoch} (of {runs.checkpoint_epochs(a.run)}): {len(shapes)} arrays, "
+          f"{sum(int(np.prod(s)) * np.dtype(d).itemsize for s, d in shapes.values()) / 2**20:.1f} MiB")
+    width = max(len(n) for n in shapes)
+    for n, (shape, dtype) in shapes.items():
+        line = f"  {n:<{width}}  {str(shape):<18} {dtype}"
+        if n in arrays and arrays[n].size and np.issubdtype(arrays[n].dtype, np.floating):
+            x = arrays[n]
+            line += f"  mean {x.mean():+.4g} std {x.std():.4g} min {x.min():+.4g} max {x.max():+.4g}"
+        print(line)
     return 0
 
 
@@ -730,6 +776,7 @@ COMMANDS = {
     ("train",): (Train, cmd_train),
     ("export",): (Export, cmd_export),
     ("sweep",): (Sweep, cmd_sweep),
+    ("checkpoint", "show"): (CheckpointShow, cmd_checkpoint_show),
     ("env", "info"): (EnvInfo, cmd_env_info),
     ("env", "rollout"): (EnvRollout, cmd_env_rollout),
     ("bench", "env"): (BenchEnv, cmd_bench_env),
@@ -777,9 +824,11 @@ def main(argv: list[str] | None = None) -> int:
 def _run_command(fn, args) -> int:
     """Run one command; bad input (impossible values, missing, unreadable or unwritable files)
     ends in one line naming the problem and exit status 2, not a traceback."""
+    from hybrid_assembly.runs import RunError
+
     try:
         return fn(args)
-    except ValueError as e:
+    except (ValueError, RunError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except OSError as e:

@@ -20,6 +20,7 @@ program continues).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -32,7 +33,7 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
-from hybrid_assembly import bench, configs, skill, train
+from hybrid_assembly import bench, configs, loggers, skill, train
 
 RUN_FORMAT = "hybrid-assembly-run"
 RUN_VERSION = 1
@@ -92,9 +93,58 @@ def _manager(run_dir: pathlib.Path, keep: int):
     return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=opts, item_names=("state", "meta"))
 
 
-def _leaves(ts) -> dict:
-    """The state's leaves by index; zero-size leaves (empty MJX fields) are rebuilt, not stored."""
-    return {f"{i:05d}": x for i, x in enumerate(jax.tree_util.tree_leaves(ts)) if x.size}
+LAYOUT = "tree_paths"
+"""How the state's leaves are stored: a nested dict keyed by the leaves' tree paths
+(``sac`` / ``actor_params`` / ``params`` / ``Dense_0`` / ``kernel``). Checkpoints written before
+this layout (no ``layout`` in their meta) keyed the leaves by flat index and still restore."""
+
+
+def _key_name(k) -> str:
+    tu = jax.tree_util
+    if isinstance(k, tu.GetAttrKey):
+        return k.name
+    if isinstance(k, tu.DictKey):
+        return str(k.key)
+    if isinstance(k, tu.SequenceKey):
+        return str(k.idx)
+    if isinstance(k, tu.FlattenedIndexKey):
+        return str(k.key)
+    raise TypeError(f"unsupported pytree key {k!r}")
+
+
+def leaf_names(tree) -> list[str]:
+    """The dotted tree-path name of every leaf (``sac.actor_params.params.Dense_0.kernel``), in leaf order."""
+    return [".".join(_key_name(k) for k in path) for path, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
+
+
+def _nest(names, values) -> dict:
+    """Leaves as a nested dict keyed by their tree paths; zero-size leaves (empty MJX fields) are
+    rebuilt on restore, not stored."""
+    out: dict = {}
+    for name, x in zip(names, values):
+        if not x.size:
+            continue
+        *head, last = name.split(".")
+        node = out
+        for part in head:
+            node = node.setdefault(part, {})
+        node[last] = x
+    return out
+
+
+def _lookup(nested: dict, name: str):
+    node = nested
+    for part in name.split("."):
+        node = node[part]
+    return node
+
+
+def _flatten_nested(nested: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in nested.items():
+        name = f"{prefix}.{k}" if prefix else str(k)
+        out.update(_flatten_nested(v, name) if isinstance(v, dict) else {name: v})
+    return out
 
 
 def _signature(tree) -> list:
@@ -104,8 +154,9 @@ def _signature(tree) -> list:
 def save_checkpoint(mngr, epoch: int, ts, meta: dict) -> None:
     import orbax.checkpoint as ocp
 
-    meta = {**meta, "signature": _signature(ts)}
-    mngr.save(epoch, args=ocp.args.Composite(state=ocp.args.StandardSave(_leaves(ts)), meta=ocp.args.JsonSave(meta)))
+    meta = {**meta, "signature": _signature(ts), "layout": LAYOUT}
+    state = _nest(leaf_names(ts), jax.tree_util.tree_leaves(ts))
+    mngr.save(epoch, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)))
     mngr.wait_until_finished()
 
 
@@ -127,13 +178,86 @@ def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
     treedef = jax.tree_util.tree_structure(abstract)
     flat = jax.tree_util.tree_leaves(abstract)
     shard = jax.tree_util.tree_leaves(trainer.shardings)
-    target = {f"{i:05d}": jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s)
-              for i, (a, s) in enumerate(zip(flat, shard)) if a.size}
+    names = leaf_names(abstract) if meta.get("layout") == LAYOUT else [f"{i:05d}" for i in range(len(flat))]
+    specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s) for a, s in zip(flat, shard)]
+    target = _nest(names, specs)
     leaves = mngr.restore(epoch, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
-    full = [leaves[f"{i:05d}"] if a.size else jax.device_put(np.zeros(a.shape, a.dtype), s)
-            for i, (a, s) in enumerate(zip(flat, shard))]
+    full = [_lookup(leaves, n) if a.size else jax.device_put(np.zeros(a.shape, a.dtype), s)
+            for n, a, s in zip(names, flat, shard)]
     ts = jax.tree_util.tree_unflatten(treedef, full)
     return ts, meta
+
+
+def checkpoint_epochs(run_dir: pathlib.Path) -> list[int]:
+    """The epochs with a checkpoint on disk (ascending), read without the run's config."""
+    ck = pathlib.Path(run_dir) / "checkpoints"
+    return sorted(int(p.name) for p in ck.iterdir() if p.name.isdigit()) if ck.is_dir() else []
+
+
+def checkpoint_metadata(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[int, dict[str, tuple]]:
+    """Name -> (shape, dtype) of every stored leaf of a checkpoint (default: the latest), read from
+    its metadata without loading the arrays or building the trainer."""
+    import orbax.checkpoint as ocp
+
+    epoch = _pick_epoch(run_dir, epoch)
+    path = (pathlib.Path(run_dir) / "checkpoints" / str(epoch) / "state").absolute()
+    with _quiet_absl():  # the manager keeps its metadata one folder up; orbax warns that the item has none
+        meta = ocp.StandardCheckpointer().metadata(path)
+    tree = getattr(meta, "item_metadata", meta)
+    tree = getattr(tree, "tree", tree)
+    out = {n: (tuple(m.shape), str(m.dtype)) for n, m in _flatten_nested(dict(tree)).items()}
+    if all(n.isdigit() for n in out):
+        log = pathlib.Path(run_dir) / "checkpoints" / str(epoch) / "meta" / "metadata"
+        layout = json.loads(log.read_text()).get("layout") if log.exists() else None
+        if layout != LAYOUT:
+            raise RunError(f"{run_dir} epoch {epoch} was written before checkpoints named their arrays (its "
+                           f"{len(out)} arrays are numbered); it still resumes and exports, and a checkpoint "
+                           f"written by this version can be listed")
+    return epoch, out
+
+
+def load_checkpoint_arrays(run_dir: pathlib.Path, epoch: int | None = None, prefix: str = "") -> tuple[int, dict]:
+    """Name -> numpy array of the stored leaves whose name starts with ``prefix`` (default: all), read
+    without the run's config or trainer: e.g. ``prefix="sac.actor_params"`` for the actor's weights."""
+    import orbax.checkpoint as ocp
+
+    epoch, shapes = checkpoint_metadata(run_dir, epoch)
+    want = {n: v for n, v in shapes.items() if n.startswith(prefix)}
+    if not want:
+        raise RunError(f"no stored leaf of epoch {epoch} is named {prefix}...; names start with "
+                       f"{sorted({n.split('.')[0] for n in shapes})}")
+    path = (pathlib.Path(run_dir) / "checkpoints" / str(epoch) / "state").absolute()
+    sharding = jax.sharding.SingleDeviceSharding(jax.devices("cpu")[0])
+    target = _nest(list(want), [jax.ShapeDtypeStruct(s, d, sharding=sharding) for s, d in want.values()])
+    args = ocp.args.PyTreeRestore(item=target, restore_args=ocp.checkpoint_utils.construct_restore_args(target),
+                                  partial_restore=True)
+    with _quiet_absl():
+        got = _flatten_nested(ocp.PyTreeCheckpointer().restore(path, args=args))
+    return epoch, {n: np.asarray(got[n]) for n in want}
+
+
+@contextlib.contextmanager
+def _quiet_absl():
+    import logging
+
+    log = logging.getLogger("absl")
+    level = log.level
+    log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        log.setLevel(level)
+
+
+def _pick_epoch(run_dir: pathlib.Path, epoch: int | None) -> int:
+    on_disk = checkpoint_epochs(run_dir)
+    if not on_disk:
+        raise RunError(f"{run_dir} has no checkpoint")
+    if epoch is None:
+        return on_disk[-1]
+    if epoch not in on_disk:
+        raise RunError(f"{run_dir} has no checkpoint of epoch {epoch} (on disk: {on_disk})")
+    return epoch
 
 
 # ----------------------------------------------------------------------------- logging
@@ -219,8 +343,11 @@ def _read_config(run_dir: pathlib.Path) -> tuple[train.TrainConfig, dict]:
 
 
 def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None,
-          command: dict | None = None, max_wall_s: float | None = None) -> RunResult:
-    """Begin a run in ``out`` (which must not hold one) and train; see :func:`resume`."""
+          command: dict | None = None, max_wall_s: float | None = None,
+          wandb: loggers.WandbSettings | None = None) -> RunResult:
+    """Begin a run in ``out`` (which must not hold one) and train; see :func:`resume`.
+
+    ``wandb`` also logs to Weights & Biases (the ``[wandb]`` extra; offline by default)."""
     out = pathlib.Path(out)
     if (out / "config.json").exists():
         raise RunError(f"{out} already holds a run; continue it with hybrid-assembly train --resume {out}, or choose "
@@ -230,15 +357,18 @@ def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] 
         skill.load(cfg.skill_path)  # FileNotFoundError / ValueError naming the folder
     if cfg.demos is not None and not pathlib.Path(cfg.demos).is_dir():
         raise RunError(f"demonstration folder {cfg.demos} not found")
+    if wandb is not None:
+        loggers.require_wandb()
     out.mkdir(parents=True, exist_ok=True)
     info = bench.environment_info()
     (out / "config.json").write_text(json.dumps({"format": RUN_FORMAT, "version": RUN_VERSION,
                                                  "config": configs.to_dict(cfg), "command": command or {},
                                                  "environment": info}, indent=1, default=str))
-    return _run(cfg, out, log, max_epochs, resume=False, max_wall_s=max_wall_s)
+    return _run(cfg, out, log, max_epochs, resume=False, max_wall_s=max_wall_s, wandb=wandb)
 
 
-def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None) -> RunResult:
+def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None,
+           wandb: loggers.WandbSettings | None = None) -> RunResult:
     """Continue the latest checkpoint of ``run_dir`` until the run's ``total_steps``.
 
     Raises :class:`RunError` when the run is finished, has no checkpoint yet, or its
@@ -246,7 +376,9 @@ def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs
     """
     run_dir = pathlib.Path(run_dir)
     cfg, _ = _read_config(run_dir)
-    return _run(cfg, run_dir, log, max_epochs, resume=True)
+    if wandb is not None:
+        loggers.require_wandb()
+    return _run(cfg, run_dir, log, max_epochs, resume=True, wandb=wandb)
 
 
 _COMPILED: dict[int, tuple] = {}
@@ -270,7 +402,7 @@ def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
 
 
 def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume: bool,
-         max_wall_s: float | None = None) -> RunResult:
+         max_wall_s: float | None = None, wandb: loggers.WandbSettings | None = None) -> RunResult:
     t0 = time.perf_counter()
     mngr = _manager(run_dir, cfg.keep_checkpoints)
     latest = mngr.latest_step()
@@ -304,11 +436,8 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
     else:
         ts = trainer.init(cfg.seed)
         history, start_epoch, wall_offset, first = [], 0, 0.0, None
-    from tensorboardX import SummaryWriter
-
-    writer = SummaryWriter(str(run_dir / "tb"))
-    # The resolved config as text (TensorBoard's Text tab), so a curve can be traced to its settings.
-    writer.add_text("config", "```\n" + json.dumps(configs.to_dict(cfg), indent=1, default=str) + "\n```", 0)
+    writer = loggers.Loggers(run_dir, wandb)
+    writer.config(configs.to_dict(cfg))
     end = cfg.num_epochs if max_epochs is None else min(cfg.num_epochs, start_epoch + max_epochs)
     epoch = start_epoch
     run_epoch, run_eval = _compiled(trainer, ts, cfg, log)
@@ -338,7 +467,7 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             _log_epoch(log, epoch, cfg, rows, ev is not None, wall, eta)
             if progress is not None:
                 progress.update(progress.task_ids[0], completed=epoch - start_epoch)
-            _tensorboard(writer, rows)
+            writer.epoch(rows)
             out_of_time = max_wall_s is not None and wall >= max_wall_s
             if epoch % cfg.checkpoint_every == 0 or epoch == cfg.num_epochs or epoch == end or out_of_time:
                 save_checkpoint(mngr, epoch, ts, {"epoch": epoch, "wall_s": wall, "history": history,
@@ -412,18 +541,3 @@ def _log_epoch(log, epoch, cfg, rows, evaluated, wall, eta: float | None = None)
         line += (f"  | eval success {_fmt(mean('eval_success'))} return {_fmt(mean('eval_return'), '.1f')} "
                  f"peak {_fmt(mean('eval_peak_force'), '.1f')} N")
     log(line + f"  [{wall:.0f} s" + (f", ETA {_fmt_eta(eta)}]" if eta is not None else "]"))
-
-
-def _tensorboard(writer, rows):
-    step = rows[0]["env_steps"]
-    for k in rows[0]:
-        if k in ("epoch", "seed", "env_steps"):
-            continue
-        vals = [r[k] for r in rows if not (isinstance(r[k], float) and math.isnan(r[k]))]
-        if vals:
-            writer.add_scalar(f"mean/{k}", float(np.mean(vals)), step)
-    if len(rows) > 1:
-        for r in rows:
-            for k in ("eval_success", "eval_return", "train_return"):
-                if not math.isnan(r[k]):
-                    writer.add_scalar(f"seed{r['seed']}/{k}", r[k], step)

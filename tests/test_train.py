@@ -132,6 +132,71 @@ def test_resume_is_bit_exact(full_run):
         runs.resume(run_dir / "nothing-here", log=lambda s: None)
 
 
+def test_checkpoint_arrays_are_named_by_tree_path(full_run, tmp_path):
+    """Checkpoint leaves are stored under their tree paths, so they can be listed and read without
+    the trainer; checkpoints of the older index layout still restore exactly."""
+    import orbax.checkpoint as ocp
+
+    run_dir, full = full_run
+    d = run_dir / "full"
+    epoch, shapes = runs.checkpoint_metadata(d)
+    assert epoch == 3 and runs.checkpoint_epochs(d) == [1, 2, 3]
+    named = dict(zip(runs.leaf_names(full.state), jax.tree.leaves(full.state)))
+    stored = {n: x for n, x in named.items() if x.size}
+    assert set(shapes) == set(stored)  # every non-empty leaf, under its path, nothing else
+    assert {"sac.actor_params.params.Dense_0.kernel", "obs_stats.mean", "buffer.data.obs", "env_steps"} <= set(shapes)
+    assert all(shapes[n] == (tuple(x.shape), str(x.dtype)) for n, x in stored.items())
+    _, actor = runs.load_checkpoint_arrays(d, prefix="sac.actor_params")
+    assert set(actor) == {n for n in shapes if n.startswith("sac.actor_params.")}
+    for n, x in actor.items():
+        np.testing.assert_array_equal(x, np.asarray(named[n]))
+    with pytest.raises(runs.RunError, match="no checkpoint of epoch 9"):
+        runs.checkpoint_metadata(d, 9)
+    with pytest.raises(runs.RunError, match="no stored leaf"):
+        runs.load_checkpoint_arrays(d, prefix="nope")
+    out = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "checkpoint", "show", str(d), "--prefix",
+                          "obs_stats", "--values"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "obs_stats.mean" in out.stdout and "mean " in out.stdout and "buffer" not in out.stdout
+    # A checkpoint in the older layout (leaves keyed 00000, 00001, ...; no "layout" in its meta).
+    mngr = runs._manager(tmp_path / "legacy", 3)
+    leaves = {f"{i:05d}": x for i, x in enumerate(jax.tree.leaves(full.state)) if x.size}
+    mngr.save(3, args=ocp.args.Composite(state=ocp.args.StandardSave(leaves),
+                                         meta=ocp.args.JsonSave({"epoch": 3, "signature": runs._signature(full.state)})))
+    mngr.wait_until_finished()
+    trainer = runs.get_trainer(tiny_config(), skill.load(d / "skill"), None)
+    restored, _ = runs.restore_checkpoint(mngr, 3, trainer)
+    assert _leaves_equal(restored, full.state)
+    with pytest.raises(runs.RunError, match="before checkpoints named"):
+        runs.checkpoint_metadata(tmp_path / "legacy")
+
+
+def test_wandb_logger_offline(full_run, tmp_path, monkeypatch):
+    """The optional W&B logger writes an offline run (no network, no account) with the config and
+    the epoch scalars; a resumed run continues the same W&B run id."""
+    from hybrid_assembly import loggers
+
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    d = tmp_path / "wb"
+    wb = loggers.WandbSettings(project="hybrid-assembly-test")
+    runs.start(tiny_config(), d, log=lambda s: None, max_epochs=2, wandb=wb)
+    run_id = (d / "wandb_run_id").read_text().strip()
+    runs.resume(d, log=lambda s: None, wandb=wb)
+    assert (d / "wandb_run_id").read_text().strip() == run_id
+    logs = sorted((d / "wandb").glob(f"offline-run-*-{run_id}/run-{run_id}.wandb"))
+    assert len(logs) >= 1, list((d / "wandb").iterdir())
+    data = b"".join(p.read_bytes() for p in logs)
+    for key in (b"mean/eval_success", b"mean/train_return", b"total_steps", b"action_space"):
+        assert key in data, key
+    assert (d / "tb").is_dir()  # TensorBoard is written as well
+    with pytest.raises(ValueError, match="W&B mode"):
+        loggers.WandbSettings(mode="cloud")
+    monkeypatch.setitem(sys.modules, "wandb", None)  # not installed
+    with pytest.raises(ValueError, match=r"pip install 'hybrid-assembly\[wandb\]'"):
+        runs.start(tiny_config(), tmp_path / "nowb", log=lambda s: None, wandb=wb)
+    assert not (tmp_path / "nowb").exists()  # refused before anything was written
+
+
 def test_resume_refuses_a_mismatched_config(full_run, tmp_path):
     run_dir, _ = full_run
     d = tmp_path / "mismatch"
