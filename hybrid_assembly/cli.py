@@ -367,7 +367,7 @@ class Export:
 
 @dataclasses.dataclass(frozen=True)
 class CheckpointShow:
-    """List a run checkpoint's stored arrays by tree-path name (shape, dtype; statistics with --values), without building the trainer."""
+    """List a run checkpoint's arrays by tree-path name, shape and dtype (statistics with --values), without the trainer."""
 
     run: tyro.conf.Positional[pathlib.Path]
     """Run folder written by 'train'."""
@@ -607,9 +607,7 @@ def _train_overrides(a: Train) -> dict:
 
 
 def cmd_train(a: Train) -> int:
-    from hybrid_assembly import bundle, runs, train
-
-    from hybrid_assembly import loggers
+    from hybrid_assembly import bundle, loggers, runs, train
 
     wb = loggers.WandbSettings(project=a.wandb_project, mode=a.wandb_mode) if a.wandb else None
     try:
