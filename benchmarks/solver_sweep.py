@@ -26,7 +26,8 @@ import numpy as np
 from hybrid_assembly.envs.l_insertion import scene
 
 import hybrid_assembly  # noqa: F401
-from hybrid_assembly import envs, scripted
+from hybrid_assembly import envs
+from hybrid_assembly.sim import scripted
 
 SETTINGS = [(1, 1), (1, 3), (2, 3), (2, 6), (3, 6), (4, 6), (6, 10), (10, 20), (100, 50)]
 

@@ -26,7 +26,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly import action_spaces, configs, rollout, train
+from hybrid_assembly import configs
+from hybrid_assembly.imitation import guidance
+from hybrid_assembly.learning import train
+from hybrid_assembly.robot import action_spaces
+from hybrid_assembly.sim import rollout
 
 # name -> (selection s, PD exponent, PI exponent): a = [a_p = 0, pd, pi, 2 s - 1] (Table I layout).
 ACTIONS: dict[str, tuple[float, float, float]] = {
@@ -38,9 +42,9 @@ ACTIONS: dict[str, tuple[float, float, float]] = {
     "soft PD (s 0.5, K_p^p 2.5)": (0.5, -1.0, 0.0),
     "force only (s 0)": (0.0, 0.0, 0.0),
 }
-"""The constant actions tried (the mapping of actions to gains: :mod:`hybrid_assembly.action_spaces`)."""
+"""The constant actions tried (the mapping of actions to gains: :mod:`hybrid_assembly.robot.action_spaces`)."""
 
-FRAMEWORKS = ("hgcil", "vanilla", "recorded", "gcbc", "bc")
+FRAMEWORKS = guidance.FRAMEWORKS
 
 
 def constant_action(space: action_spaces.ActionSpace, s: float, pd: float, pi: float) -> jnp.ndarray:

@@ -5,7 +5,7 @@
 * Result 2: the trajectory frameworks with SAC on P-14: HGCIL, GCBC-relabeling, BC and a
   recorded trajectory.
 
-Each is a sweep (:mod:`hybrid_assembly.sweep`, so an interrupted experiment resumes) with
+Each is a sweep (:mod:`hybrid_assembly.learning.sweep`, so an interrupted experiment resumes) with
 ``seeds`` vmapped seeds per variant. Outputs: ``curves.png`` (evaluation return and success
 against env steps and against wall-clock, smoothed with an exponential moving average as in
 Fig. 4, mean over seeds with the seed range shaded), ``curves.csv`` (every evaluation of every
@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from hybrid_assembly import sweep
+from hybrid_assembly.learning import sweep
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Result 3 of the paper: trajectory learning alone, HGCIL vs GCBC-relabeling vs BC.
 
 Trials start uniformly within +-10 mm (x), +-10 mm (z), +-6 deg (theta) around a
-demonstration's start; each runs the skill policy hierarchically (``hybrid_assembly.hierarchy``)
+demonstration's start; each runs the skill policy hierarchically (``hybrid_assembly.imitation.hierarchy``)
 with the env's nominal controller and ends when ``C = 1 - 20 e_pos - 3 e_rot > 0.9`` or after
 500 steps. As in the paper the test runs with collisions off, and here also with collisions on.
 
@@ -24,7 +24,8 @@ import time
 import jax
 import numpy as np
 
-from hybrid_assembly import demos_io, envs, hierarchy, skill
+from hybrid_assembly import envs
+from hybrid_assembly.imitation import demos_io, hierarchy, skill
 from hybrid_assembly.paths import ASSETS_DIR
 
 

@@ -40,6 +40,12 @@ _xla.apply()
 
 
 Assignments = Annotated[tuple[tuple[str, ...], ...], tyro.conf.UseAppendAction]
+
+from hybrid_assembly.imitation.guidance import FRAMEWORKS  # noqa: E402  (the frameworks table's names)
+from hybrid_assembly.imitation.relabel import METHODS  # noqa: E402
+
+Framework = Literal[FRAMEWORKS]  # type: ignore[valid-type]
+SkillMethod = Literal[METHODS]  # type: ignore[valid-type]
 """``--set`` takes FIELD=VALUE pairs and may be repeated: ``--set a=1 b=2 --set c=3``."""
 
 
@@ -131,7 +137,8 @@ class BenchEnv:
 
 
 def cmd_env_info(a: EnvInfo) -> int:
-    from hybrid_assembly import envs, envtools
+    from hybrid_assembly import envs
+    from hybrid_assembly.sim import envtools
 
     env = envs.load(a.env, config_overrides=_overrides(a.action_space, a.clearance, a.friction, a.set))
     print(envtools.model_summary(env))
@@ -142,7 +149,8 @@ def cmd_env_rollout(a: EnvRollout) -> int:
     import jax
     import numpy as np
 
-    from hybrid_assembly import envs, envtools, scripted
+    from hybrid_assembly import envs
+    from hybrid_assembly.sim import envtools, scripted
 
     ov = _overrides(a.action_space, a.clearance, a.friction, a.set)
     if not a.randomize_start:
@@ -180,7 +188,7 @@ def cmd_env_rollout(a: EnvRollout) -> int:
 
 
 def cmd_bench_env(a: BenchEnv) -> int:
-    from hybrid_assembly import bench
+    from hybrid_assembly.sim import bench
 
     if any(b < 1 for b in a.batch_sizes) or a.steps < 1:
         raise SystemExit("error: batch sizes and --steps must be >= 1")
@@ -208,7 +216,7 @@ class DemosGenerate:
     source: Literal["bilateral", "ar_marker"] = "bilateral"
     """bilateral: poses every 4 ms; ar_marker: every 10 ms with marker noise."""
     format: Literal["npz", "csv"] = "npz"
-    """File format (both documented in hybrid_assembly/demos_io.py)."""
+    """File format (both documented in hybrid_assembly/imitation/demos_io.py)."""
     plot: bool = True
     """Also write demos.png (x, z, theta against time)."""
 
@@ -235,7 +243,7 @@ class DemosPlot:
 class SkillTrain:
     """Train a skill policy (HGCIL, GCBC-relabeling or BC) on demonstrations."""
 
-    method: Literal["hgcil", "gcbc", "bc"] = "hgcil"
+    method: SkillMethod = "hgcil"
     """hgcil: (p, p_h) -> sub-goal; gcbc: (p, goal) -> next pose; bc: p -> next pose."""
     demos: pathlib.Path = ASSETS_DIR / "demos"
     """Folder of demonstrations; 'split: validation' files are held out."""
@@ -291,7 +299,7 @@ class ExperimentBaselines:
     """Output folder (baselines.csv, baselines.md, baselines.png, config.json)."""
     starts: int = 32
     """Start poses from the paper's distribution (the trainer's evaluation starts for --seed)."""
-    frameworks: tuple[Literal["hgcil", "gcbc", "bc", "recorded", "vanilla"], ...] = ("hgcil", "vanilla", "recorded")
+    frameworks: tuple[Framework, ...] = ("hgcil", "vanilla", "recorded")
     """Trajectory frameworks to roll the constant actions out under."""
     preset: Literal["tiny", "cpu", "paper", "gpu"] = "cpu"
     """Training preset whose env and skill settings are used."""
@@ -304,8 +312,8 @@ class ExperimentBaselines:
 
 
 def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
-    from hybrid_assembly import train
     from hybrid_assembly.experiments import baselines
+    from hybrid_assembly.learning import train
 
     ov = {"seed": a.seed, **_assignments(a.set)}
     cfg = train.make_config(a.preset, ov)
@@ -325,7 +333,7 @@ class Train:
     """Continue the run in this folder from its latest checkpoint (pass no other flags)."""
     preset: Literal["tiny", "cpu", "paper", "gpu"] = "cpu"
     """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 12K steps, minutes), 'paper' (16 envs, 100K steps: the paper's budget) or 'gpu' (1024 envs)."""
-    framework: Literal["hgcil", "gcbc", "bc", "recorded", "vanilla"] | None = None
+    framework: Framework | None = None
     """Trajectory framework (default hgcil); vanilla = SAC tracking p_h with no trajectory learning."""
     action_space: Literal["P-9", "P-14", "P-19", "P-24"] | None = None
     """Action space of Table I (default P-14)."""
@@ -442,7 +450,7 @@ class BenchTrain:
 
 
 def cmd_bench_train(a: BenchTrain) -> int:
-    from hybrid_assembly import bench_train, train
+    from hybrid_assembly.learning import bench_train, train
 
     cfg = train.make_config(a.preset, _assignments(a.set))
     bench_train.run(cfg, a.budget_s, a.out, brax=a.brax, tag=a.tag, run_dir=a.run_dir)
@@ -501,64 +509,37 @@ class DeployPlot:
 
 
 def cmd_deploy_run(a: DeployRun) -> int:
-    import numpy as np
+    from hybrid_assembly.deployment import bundle, deploy
 
-    from hybrid_assembly import bundle, deploy
-
-    try:
-        b = bundle.load(a.bundle)
-        robot = None
-        if a.robot == "ur-rtde":
-            robot = deploy.URRtdeRobot(a.host)
-        dep = deploy.Deployer(b, robot)
-    except (bundle.BundleError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
     if a.video is not None and a.robot != "mujoco":
         print("error: --video needs the simulated robot", file=sys.stderr)
         return 2
-    env_cfg = b.env_config
-    starts = deploy.sample_start_poses(env_cfg, a.episodes, a.seed)
+    try:
+        b = bundle.load(a.bundle)
+        robot = deploy.URRtdeRobot(a.host) if a.robot == "ur-rtde" else None
+        dep = deploy.Deployer(b, robot)
+        compare = deploy.Deployer(bundle.load(a.compare)) if a.compare is not None else None
+    except (bundle.BundleError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     name = a.bundle.resolve().name if a.bundle.resolve().name != "bundle" else a.bundle.resolve().parent.name
-    a = dataclasses.replace(a, out=a.out or pathlib.Path("runs/deploy") / name)
-    a.out.mkdir(parents=True, exist_ok=True)
-    summaries = []
-    first_log = None
-    print(f"deploying {a.bundle} ({b.framework} + SAC, {env_cfg.action_space}) on {a.robot}: {a.episodes} episode(s)")
-    for i, p0 in enumerate(starts):
-        q0 = dep.env.solve_ik_cpu(p0)
-        try:
-            video = deploy.VideoRecorder(dep.env.mj_model, a.video) if (a.video is not None and i == 0) else None
-        except (RuntimeError, ValueError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-        t0 = time.perf_counter()
-        log = dep.run_episode(q0, a.max_steps, video=video)
-        log.save(a.out / f"episode_{i:03d}.npz")
-        s = {**log.summary, "episode": i, "start_pose": [float(v) for v in p0], "wall_s": time.perf_counter() - t0}
-        summaries.append(s)
-        first_log = first_log or log
-        t_ins = f"{s['time_to_insert_s']:.2f} s" if s["time_to_insert_s"] else "-"
-        print(f"  episode {i}: {s['outcome']:<14} time to insert {t_ins:>7}  peak force {s['peak_force_n']:.1f} N  "
-              f"peak torque {s['peak_torque_nm']:.2f} N m  ({s['wall_s']:.1f} s wall)")
-        if video is not None:
-            print(f"  wrote {video.write()}")
-    cols = [("policy", first_log)]
-    if a.compare is not None:
-        other = deploy.Deployer(bundle.load(a.compare), None)
-        cols = [("compared", other.run_episode(dep.env.solve_ik_cpu(starts[0]), a.max_steps)), ("policy", first_log)]
-    deploy.plot_policy(a.out / "fig8.png", cols)
-    rate = float(np.mean([s["success"] for s in summaries]))
-    (a.out / "summary.json").write_text(json.dumps({"bundle": str(a.bundle), "robot": a.robot, "success_rate": rate,
-                                                    "episodes": summaries}, indent=1))
-    print(f"success {rate:.0%}; wrote {a.out}/episode_*.npz, summary.json and fig8.png")
+    out = a.out or pathlib.Path("runs/deploy") / name
+    print(f"deploying {a.bundle} ({b.framework} + SAC, {b.env_config.action_space}) on {a.robot}: {a.episodes} episode(s)")
+    try:
+        summary = deploy.run_episodes(dep, deploy.sample_start_poses(b.env_config, a.episodes, a.seed), out,
+                                      max_steps=a.max_steps, video=a.video, compare=compare,
+                                      meta={"bundle": str(a.bundle), "robot": a.robot})
+    except (RuntimeError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"success {summary['success_rate']:.0%}; wrote {out}/episode_*.npz, summary.json and fig8.png")
     return 0
 
 
 def cmd_deploy_eval(a: DeployEval) -> int:
     import csv
 
-    from hybrid_assembly import bundle, deploy
+    from hybrid_assembly.deployment import bundle, deploy
 
     try:
         b = bundle.load(a.bundle)
@@ -582,7 +563,7 @@ def cmd_deploy_eval(a: DeployEval) -> int:
 
 
 def cmd_deploy_plot(a: DeployPlot) -> int:
-    from hybrid_assembly import deploy
+    from hybrid_assembly.deployment import deploy
 
     labels = list(a.labels) or [p.stem for p in a.logs]
     if len(labels) != len(a.logs):
@@ -607,7 +588,8 @@ def _train_overrides(a: Train) -> dict:
 
 
 def cmd_train(a: Train) -> int:
-    from hybrid_assembly import bundle, loggers, runs, train
+    from hybrid_assembly.deployment import bundle
+    from hybrid_assembly.learning import loggers, runs, train
 
     wb = loggers.WandbSettings(project=a.wandb_project, mode=a.wandb_mode) if a.wandb else None
     try:
@@ -628,7 +610,8 @@ def cmd_train(a: Train) -> int:
 
 
 def cmd_export(a: Export) -> int:
-    from hybrid_assembly import bundle, runs
+    from hybrid_assembly.deployment import bundle
+    from hybrid_assembly.learning import runs
 
     try:
         bundle.export_run(a.run, a.out, a.seed, epoch=a.epoch)
@@ -641,7 +624,7 @@ def cmd_export(a: Export) -> int:
 def cmd_checkpoint_show(a: CheckpointShow) -> int:
     import numpy as np
 
-    from hybrid_assembly import runs
+    from hybrid_assembly.learning import runs
 
     epoch, shapes = runs.checkpoint_metadata(a.run, a.epoch)
     shapes = {n: v for n, v in shapes.items() if n.startswith(a.prefix)}
@@ -661,15 +644,15 @@ def cmd_checkpoint_show(a: CheckpointShow) -> int:
 
 
 def cmd_sweep(a: Sweep) -> int:
-    from hybrid_assembly import sweep
+    from hybrid_assembly.learning import sweep
 
     sweep.run(a.config, a.out)
     return 0
 
 
 def _curves(which: str, a: ExperimentCurves) -> int:
-    from hybrid_assembly import train
     from hybrid_assembly.experiments import learning_curves
+    from hybrid_assembly.learning import train
 
     base = {**train.PRESETS[a.preset], **_assignments(a.set)}
     cfg = learning_curves.CurvesConfig(out=a.out, seeds=a.seeds,
@@ -687,7 +670,7 @@ def cmd_experiment_result2(a: ExperimentCurves) -> int:
 
 
 def cmd_demos_generate(a: DemosGenerate) -> int:
-    from hybrid_assembly import demos, demos_io
+    from hybrid_assembly.imitation import demos, demos_io
 
     if a.n < 1 or not 0 <= a.n_validation < a.n:
         raise SystemExit("error: need n >= 1 and 0 <= n-validation < n")
@@ -703,13 +686,13 @@ def cmd_demos_generate(a: DemosGenerate) -> int:
 
 
 def cmd_demos_validate(a: DemosValidate) -> int:
-    from hybrid_assembly import demos_io
+    from hybrid_assembly.imitation import demos_io
 
     return demos_io.validate_main(list(a.paths))
 
 
 def cmd_demos_plot(a: DemosPlot) -> int:
-    from hybrid_assembly import demos_io
+    from hybrid_assembly.imitation import demos_io
 
     ds = demos_io.load_dir(a.path) if a.path.is_dir() else [demos_io.load(a.path)]
     a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -719,7 +702,7 @@ def cmd_demos_plot(a: DemosPlot) -> int:
 
 
 def cmd_skill_train(a: SkillTrain) -> int:
-    from hybrid_assembly import demos_io, skill
+    from hybrid_assembly.imitation import demos_io, skill
 
     ds = demos_io.load_dir(a.demos)
     train, val = skill.split_demos(ds)
@@ -737,7 +720,8 @@ def cmd_skill_eval(a: SkillEval) -> int:
     import jax
     import numpy as np
 
-    from hybrid_assembly import demos_io, envs, hierarchy, skill
+    from hybrid_assembly import envs
+    from hybrid_assembly.imitation import demos_io, hierarchy, skill
 
     pol = skill.load(a.policy)
     train, _ = skill.split_demos(demos_io.load_dir(a.demos))
@@ -748,14 +732,14 @@ def cmd_skill_eval(a: SkillEval) -> int:
           f"{'on' if a.collisions else 'off'} ...", flush=True)
     log = hierarchy.make_skill_rollout(env)(pol, jax.random.split(jax.random.PRNGKey(a.seed + 1), a.trials),
                                             np.zeros(6, np.float32))
-    st = hierarchy.trial_stats(log, [demos_io.resample(d, 0.05).pose for d in train])
+    st = hierarchy.trial_stats(log, [demos_io.resample(d, env.dt).pose for d in train])
     print(f"score C:      {st.final_score.mean():.3f} +- {st.final_score.std():.3f} (min {st.final_score.min():.3f})")
     print(f"reached C>0.9: {st.reached.mean():.0%} of trials, in {st.steps[st.reached].mean() if st.reached.any() else float('nan'):.0f} steps on average")
     print(f"path length:  {st.path_length.mean() * 1e3:.1f} mm; deviation from the demos {st.deviation.mean() * 1e3:.2f} mm")
     out = a.out or a.policy
     out.mkdir(parents=True, exist_ok=True)
-    skill.write_eval(out, st)
-    from hybrid_assembly import envtools
+    skill.write_eval(out, st, env.dt)
+    from hybrid_assembly.sim import envtools
 
     envtools.write_config(out / "eval_config.json", env.config, command=dataclasses.asdict(a))
     print(f"wrote {out / 'eval.csv'}, {out / 'eval.png'} and eval_config.json")
@@ -801,28 +785,26 @@ def _usage() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and (argv[0],) in COMMANDS:
-        cls, fn = COMMANDS[(argv[0],)]
-        args = tyro.cli(cls, args=argv[1:], prog=f"hybrid-assembly {argv[0]}")
-        return _run_command(fn, args)
-    if len(argv) < 2 or argv[0] in ("-h", "--help") or (argv[0], argv[1]) not in COMMANDS:
-        if argv and argv[0] not in ("-h", "--help"):
+    key = next((k for k in (tuple(argv[:2]), tuple(argv[:1])) if k in COMMANDS), None)
+    if key is None:
+        asked_help = not argv or argv[0] in ("-h", "--help")
+        if not asked_help:
             known = sorted({k[0] for k in COMMANDS})
             if argv[0] not in known:
                 print(f"error: unknown command group {argv[0]!r} (known: {', '.join(known)})\n", file=sys.stderr)
             elif len(argv) >= 2:
                 print(f"error: unknown command {' '.join(argv[:2])!r}\n", file=sys.stderr)
-        print(_usage(), file=sys.stderr if argv and argv[0] not in ("-h", "--help") else sys.stdout)
-        return 0 if (not argv or argv[0] in ("-h", "--help")) else 2
-    cls, fn = COMMANDS[(argv[0], argv[1])]
-    args = tyro.cli(cls, args=argv[2:], prog=f"hybrid-assembly {argv[0]} {argv[1]}")
+        print(_usage(), file=sys.stdout if asked_help else sys.stderr)
+        return 0 if asked_help else 2
+    cls, fn = COMMANDS[key]
+    args = tyro.cli(cls, args=argv[len(key):], prog=f"hybrid-assembly {' '.join(key)}")
     return _run_command(fn, args)
 
 
 def _run_command(fn, args) -> int:
     """Run one command; bad input (impossible values, missing, unreadable or unwritable files)
     ends in one line naming the problem and exit status 2, not a traceback."""
-    from hybrid_assembly.runs import RunError
+    from hybrid_assembly.learning.runs import RunError
 
     try:
         return fn(args)

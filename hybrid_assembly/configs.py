@@ -105,6 +105,9 @@ def from_dict(cls, data: dict, where: str = "config"):
     """Rebuild dataclass ``cls`` from :func:`to_dict` output; unknown fields raise ``ValueError``."""
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected an object for {cls.__name__}, got {type(data).__name__}")
+    migrate = getattr(cls, "migrate_dict", None)
+    if migrate is not None:  # a class may read the dicts of older versions of itself
+        data = migrate(data)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:

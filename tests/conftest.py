@@ -35,7 +35,7 @@ def jit_env(env):
 @pytest.fixture(scope="session")
 def scripted_runs(env):
     """The scripted insertion and the straight line, rolled out once for the session."""
-    from hybrid_assembly import scripted
+    from hybrid_assembly.sim import scripted
 
     key = jax.random.PRNGKey(0)
     return {"insertion": scripted.run(env, key, kind="insertion"), "straight": scripted.run(env, key, kind="straight")}
@@ -44,7 +44,7 @@ def scripted_runs(env):
 @pytest.fixture(scope="session")
 def full_run(tmp_path_factory):
     """One tiny combined-learning run (preset 'tiny'), trained once: (parent folder, RunResult)."""
-    from hybrid_assembly import runs, train
+    from hybrid_assembly.learning import runs, train
 
     d = tmp_path_factory.mktemp("runs")
     res = runs.start(train.make_config("tiny"), d / "full", log=lambda s: None)

@@ -2,7 +2,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hybrid_assembly import action_spaces as A
+from hybrid_assembly.robot import action_spaces as A
 
 
 @pytest.mark.parametrize("name,size", [("P-9", 9), ("P-14", 14), ("P-19", 19), ("P-24", 24)])

@@ -63,7 +63,7 @@ def _slot_starts(wrapped, n, steps):
 
 
 def test_brax_wrap_truncates_timeouts_and_resets_to_fresh_starts():
-    from hybrid_assembly import brax_training
+    from hybrid_assembly.learning import brax_training
 
     env = envs.load("l_insertion", config_overrides={"episode_length": 2, "scene.collisions": False})
     qpos, dones, truncs = _slot_starts(brax_training.wrap(env, episode_length=2), n=2, steps=4)
@@ -104,7 +104,7 @@ def test_brax_sac_and_ppo_train_on_the_env_from_a_plain_import():
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as sac
 
-    from hybrid_assembly import brax_training
+    from hybrid_assembly.learning import brax_training
 
     env = envs.load("l_insertion", config_overrides={"episode_length": 4, "scene.collisions": False})
     _, params, m = sac.train(

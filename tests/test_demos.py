@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hybrid_assembly import demos, demos_io
+from hybrid_assembly.imitation import demos, demos_io
 from hybrid_assembly.paths import ASSETS_DIR
 
 

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from hybrid_assembly import demos_io
-from hybrid_assembly.demos_io import Demo, DemoFormatError, Problem
+from hybrid_assembly.imitation import demos_io
+from hybrid_assembly.imitation.demos_io import Demo, DemoFormatError, Problem
 
 DT = 0.004  # 250 Hz, bilateral teleoperation
 

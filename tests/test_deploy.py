@@ -4,11 +4,13 @@ import dataclasses
 import json
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
+from hybrid_assembly.envs import l_insertion
 
-from hybrid_assembly import bundle, cli, deploy, envs, guidance
+from hybrid_assembly import cli, envs
+from hybrid_assembly.deployment import bundle, deploy
+from hybrid_assembly.imitation import guidance
 
 
 @pytest.fixture(scope="module")
@@ -38,15 +40,15 @@ def test_parity_with_the_mjx_env(tiny_bundle, deployer):
     # Tolerances: MJX computes in float32, the wrapper's native MuJoCo kinematics in float64; the
     # skill network amplifies pose differences (its y/phi/psi inputs are scaled by 1/1e-3).
     ps0 = s0.pipeline_state
-    p0 = genv.unwrapped.measure(ps0.data, ps0.ft_zero, ps0.ft_bias, jnp.zeros(6)).p
+    p0 = l_insertion.measure_state(genv.unwrapped, s0).p
     np.testing.assert_allclose(log.pose[0], p0, atol=1e-6)  # m / rad
     np.testing.assert_allclose(log.target[0], ps0.target, atol=2e-5)
     np.testing.assert_allclose(log.obs[0], s0.obs, atol=1e-3)
     np.testing.assert_allclose(log.action[0], a0, atol=1e-3)
-    np.testing.assert_allclose(log.p_cmd[0], s1.pipeline_state.ctrl.p_cmd, atol=5e-5)
-    np.testing.assert_allclose(log.q_targets[24], s1.pipeline_state.q_target, atol=1e-4)  # rad
+    np.testing.assert_allclose(log.p_cmd[0], s1.pipeline_state.tick.ctrl.p_cmd, atol=5e-5)
+    np.testing.assert_allclose(log.q_targets[24], s1.pipeline_state.tick.q_target, atol=1e-4)  # rad
     np.testing.assert_allclose(log.obs[1], s1.obs, atol=3e-3)
-    np.testing.assert_allclose(log.q_targets[49], s2.pipeline_state.q_target, atol=2e-4)
+    np.testing.assert_allclose(log.q_targets[49], s2.pipeline_state.tick.q_target, atol=2e-4)
     assert log.q_targets.shape == (50, 6)
     assert np.abs(log.q_targets[49] - log.q_targets[0]).max() > 1e-4  # the arm moved
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from hybrid_assembly.envs.l_insertion import LInsertionConfig, measure_state, set_target
 
-from hybrid_assembly import action_spaces, envs
+from hybrid_assembly import envs
+from hybrid_assembly.robot import action_spaces
 
 
 def test_registry():

@@ -3,8 +3,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hybrid_assembly import action_spaces, envs, ur3e
-from hybrid_assembly import failsafe as F
+from hybrid_assembly import envs
+from hybrid_assembly.robot import action_spaces, ur3e
+from hybrid_assembly.robot import failsafe as F
 
 RANGE = jnp.asarray(ur3e.JOINT_RANGE)
 
@@ -39,7 +40,7 @@ def test_force_exceeded():
 def test_force_failsafe_ends_the_episode():
     """The straight line presses on the lip with about 13 N (the lead cap keeps it under the
     default 30 N). With the force limit at 8 N the check stops the arm there and pays -50."""
-    from hybrid_assembly import scripted
+    from hybrid_assembly.sim import scripted
 
     limit = 8.0
     env = envs.load("l_insertion", config_overrides={"failsafe.force_limit": limit})
@@ -59,7 +60,7 @@ def test_ik_failsafe_skips_commands():
     s0 = jax.jit(env.reset)(jax.random.PRNGKey(0))
     s1 = jax.jit(env.step)(s0, action_spaces.nominal_action(env.action_space, s=1.0, pd=1.0))
     assert float(s1.metrics["ik_fail"]) == env.config.n_substeps
-    np.testing.assert_allclose(s1.pipeline_state.q_target, s0.pipeline_state.q_target)
+    np.testing.assert_allclose(s1.pipeline_state.tick.q_target, s0.pipeline_state.tick.q_target)
     np.testing.assert_allclose(s1.pipeline_state.data.qpos, s0.pipeline_state.data.qpos, atol=2e-4)
 
 
@@ -70,6 +71,6 @@ def test_joint_velocity_failsafe_scales_steps():
     s0 = jax.jit(env.reset)(jax.random.PRNGKey(0))
     s1 = jax.jit(env.step)(s0, action_spaces.nominal_action(env.action_space, s=1.0, pd=1.0))
     assert float(s1.metrics["jvel_limited"]) == env.config.n_substeps
-    moved = np.abs(np.asarray(s1.pipeline_state.q_target - s0.pipeline_state.q_target))
+    moved = np.abs(np.asarray(s1.pipeline_state.tick.q_target - s0.pipeline_state.tick.q_target))
     assert moved.max() <= 0.05 * 0.002 * env.config.n_substeps * (1 + 1e-3)  # float32 round-off
     assert moved.max() > 0.5 * 0.05 * 0.002 * env.config.n_substeps  # it did move, at the limit

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from hybrid_assembly.envs.l_insertion import scene
 
-from hybrid_assembly import envs, scripted
+from hybrid_assembly import envs
+from hybrid_assembly.sim import scripted
 
 
 def test_clearance_as_built_is_at_most_1mm(env):

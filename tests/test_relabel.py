@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from hybrid_assembly import relabel as R
+from hybrid_assembly.imitation import relabel as R
 
 # Small datasets for the distribution tests. T = 1 (no triplets) sits between non-empty
 # trajectories so the trajectory search must skip it; T = 2 has exactly one triplet.

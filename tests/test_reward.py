@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hybrid_assembly import reward as R
+from hybrid_assembly.robot import reward as R
 
 
 def test_l12_norm_hand_worked():

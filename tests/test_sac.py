@@ -1,14 +1,15 @@
-"""Tests of the SAC learner (hybrid_assembly.sac) and the replay buffer (hybrid_assembly.replay)."""
+"""Tests of the SAC learner (hybrid_assembly.learning.sac) and the replay buffer (hybrid_assembly.learning.replay)."""
 
 import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import point_mass
 import pytest
 
-from hybrid_assembly import replay, sac
-from hybrid_assembly.replay import Transition
+from hybrid_assembly.learning import replay, sac
+from hybrid_assembly.learning.replay import Transition
 
 OBS, ACT, B = 3, 2, 4
 TINY = sac.SACConfig(hidden=(5,), gamma=0.9, reward_scale=2.0, init_alpha=0.7, batch_size=B)
@@ -210,8 +211,8 @@ def test_replay_wraparound_and_uniform_sampling():
 
 
 def test_sac_learns_point_mass():
-    random_return = float(sac.evaluate_point_mass(sac.random_policy, jax.random.PRNGKey(123), 64))
-    learned_return, state = sac.train_point_mass(seed=0, num_epochs=30)
+    random_return = float(point_mass.evaluate_point_mass(point_mass.random_policy, jax.random.PRNGKey(123), 64))
+    learned_return, state = point_mass.train_point_mass(seed=0, num_epochs=30)
     print(f"point mass: random {random_return:.2f}, learned {learned_return:.2f}")
     assert int(state.step) == 30 * 100
     assert random_return < -45.0

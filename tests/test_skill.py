@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hybrid_assembly import demos_io, envs, hierarchy, skill
+from hybrid_assembly import envs
+from hybrid_assembly.imitation import demos_io, hierarchy, skill
 from hybrid_assembly.paths import ASSETS_DIR
 
 

@@ -1,7 +1,7 @@
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly import spatial
+from hybrid_assembly.robot import spatial
 
 
 def test_euler_round_trip_and_convention():

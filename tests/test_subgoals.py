@@ -9,7 +9,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hybrid_assembly import bundle, envs, hierarchy, paths, skill, train
+from hybrid_assembly import envs, paths
+from hybrid_assembly.deployment import bundle
+from hybrid_assembly.imitation import hierarchy, skill
+from hybrid_assembly.learning import train
 
 
 def _starts(n=8, seed=0):

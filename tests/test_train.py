@@ -16,7 +16,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hybrid_assembly import bundle, configs, guidance, runs, sac, skill, train
+from hybrid_assembly import configs
+from hybrid_assembly.deployment import bundle
+from hybrid_assembly.imitation import guidance, skill
+from hybrid_assembly.learning import policy as policy_lib
+from hybrid_assembly.learning import runs, sac, train
 
 TINY = train.PRESETS["tiny"]
 
@@ -32,12 +36,12 @@ def _leaves_equal(a, b):
 
 def test_running_stats_match_numpy():
     x = np.random.default_rng(0).normal(3.0, 2.0, (50, 5)).astype(np.float32)
-    st = train.RunningStats.create(5)
+    st = policy_lib.RunningStats.create(5)
     for chunk in np.split(x, [7, 20, 33]):
         st = st.update(jnp.asarray(chunk))
     np.testing.assert_allclose(st.mean, x.mean(0), rtol=1e-5)
     np.testing.assert_allclose(st.std, x.std(0, ddof=1), rtol=1e-4)
-    z = train.normalize(st, jnp.asarray(x))
+    z = st.normalizer()(jnp.asarray(x))
     np.testing.assert_allclose(np.asarray(z).mean(0), 0.0, atol=1e-4)
 
 
@@ -66,8 +70,8 @@ def test_guided_env_targets(full_run):
     a = jnp.zeros(base.action_size)
     g = guidance.GuidedEnv(base, "hgcil", pol, subgoal_every=2)
     reset, step = jax.jit(g.reset), jax.jit(g.step)
-    meas_p = lambda s: base.measure(s.pipeline_state.data, s.pipeline_state.ft_zero, s.pipeline_state.ft_bias,
-                                    jnp.zeros(6)).p
+    meas_p = lambda s: base.measure(s.pipeline_state.data, base.read_sensor(s.pipeline_state.data),
+                                    s.pipeline_state.calib).p
     s0 = reset(key)
     p0 = meas_p(s0)
     np.testing.assert_allclose(s0.pipeline_state.target, pol(p0, jnp.zeros(6)), atol=1e-6)
@@ -174,7 +178,7 @@ def test_checkpoint_arrays_are_named_by_tree_path(full_run, tmp_path):
 def test_wandb_logger_offline(full_run, tmp_path, monkeypatch):
     """The optional W&B logger writes an offline run (no network, no account) with the config and
     the epoch scalars; a resumed run continues the same W&B run id."""
-    from hybrid_assembly import loggers
+    from hybrid_assembly.learning import loggers
 
     monkeypatch.setenv("WANDB_SILENT", "true")
     d = tmp_path / "wb"
@@ -208,8 +212,11 @@ def test_resume_refuses_a_mismatched_config(full_run, tmp_path):
         runs.resume(d, log=lambda s: None)
 
 
-def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path):
+def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path, monkeypatch):
     run_dir, res = full_run
+    # Export copies the checkpoint's policy item: no trainer is built.
+    monkeypatch.setattr(runs, "get_trainer", lambda *a, **k: pytest.fail("export built a trainer"))
+    assert all((run_dir / "full" / "checkpoints" / str(e) / "policy").is_dir() for e in (1, 2, 3))
     # The default picks the best evaluated checkpoint on disk (success, then return).
     history = res.history
     on_disk = {int(p.name) for p in (run_dir / "full" / "checkpoints").iterdir() if p.name.isdigit()}
@@ -227,9 +234,14 @@ def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path):
     ts = res.state
     obs = jax.random.normal(jax.random.PRNGKey(0), (7, b.meta["obs_size"]))
     stats = jax.tree.map(lambda x: x[0], ts.obs_stats)
-    want = sac.select_action(jax.tree.map(lambda x: x[0], ts.sac.actor_params), train.normalize(stats, obs),
-                             jax.random.PRNGKey(1), deterministic=True)
-    np.testing.assert_allclose(b.act(obs), want, atol=1e-6)
+    z = jnp.clip((obs - stats.mean) / stats.std, -10.0, 10.0)
+    mean, _ = sac.Actor(hidden=(32, 32), action_size=b.meta["action_size"]).apply(
+        jax.tree.map(lambda x: x[0], ts.sac.actor_params), z)
+    np.testing.assert_allclose(b.act(obs), jnp.tanh(mean), atol=1e-6)
+    # The training side acts with the same object (train.policy_of), deterministically alike.
+    np.testing.assert_allclose(train.policy_of(tiny_config(), jax.tree.map(lambda x: x[0], ts)).act(obs), b.act(obs),
+                               atol=1e-6)
+    assert b.meta["provenance"]["env_steps"] == 48 and b.meta["lead"] == 1.0
     p = jnp.array([-0.01, 0, 0.03, 0, 0.1, 0])
     np.testing.assert_allclose(b.skill(p, jnp.zeros(6)), skill.load(run_dir / "full" / "skill")(p, jnp.zeros(6)), atol=1e-6)
     # Corrupt, partial and foreign bundles fail clearly.
@@ -265,7 +277,7 @@ def test_cli_train_resume_and_export(full_run, tmp_path, capsys):
 
 
 def test_sweep_file_preset_and_example():
-    from hybrid_assembly import sweep
+    from hybrid_assembly.learning import sweep
 
     example = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "sweep_action_spaces.json"
     vs = sweep.expand(sweep.load_spec(example))
@@ -275,7 +287,7 @@ def test_sweep_file_preset_and_example():
 
 @pytest.mark.slow
 def test_sweep_groups_seeds_and_resumes(tmp_path, full_run):
-    from hybrid_assembly import sweep
+    from hybrid_assembly.learning import sweep
 
     run_dir, _ = full_run
     spec = {"base": {**{k: list(v) if isinstance(v, tuple) else v for k, v in TINY.items()},
@@ -316,7 +328,7 @@ def test_sharded_over_four_fake_devices(full_run, tmp_path):
     script = tmp_path / "shard.py"
     script.write_text(f"""
 import json, jax, numpy as np
-from hybrid_assembly import runs, train
+from hybrid_assembly.learning import runs, train
 assert len(jax.devices()) == 4, jax.devices()
 cfg = train.make_config("tiny", {{"skill_path": {str(skill_dir)!r}}})
 try:
@@ -359,7 +371,7 @@ def test_consecutive_episodes_of_a_slot_start_differently(full_run):
     for _ in range(7):  # 28 steps of 12-step episodes: every slot restarts twice
         ts, _ = tr.epoch(ts)
         ps = ts.env_state.pipeline_state
-        records.append((np.asarray(ps.step)[0], np.asarray(ps.ft_zero)[0]))
+        records.append((np.asarray(ps.step)[0], np.asarray(ps.calib.zero)[0]))
     restarts = 0
     for (s0, z0), (s1, z1) in zip(records, records[1:]):
         new = s1 < s0

@@ -2,7 +2,7 @@ import mujoco
 import numpy as np
 from hybrid_assembly.envs.l_insertion import scene
 
-from hybrid_assembly import ur3e
+from hybrid_assembly.robot import ur3e
 
 
 def test_mjcf_chain_matches_dh_table():

@@ -19,20 +19,24 @@ slice      quantity                                          normalised by
 
 The paper's observation is the first three blocks and the last action. The goal-relative pose
 and the phase are ours: the reward's success bonus grows with the time left (see
-:mod:`hybrid_assembly.reward`), so the value of a state depends on the time, and the wrench
+:mod:`hybrid_assembly.robot.reward`), so the value of a state depends on the time, and the wrench
 block averages the 25 readings of a policy step (one 2 ms reading carries the sensor's full
 noise, 1 N per reading).
 
 The tracking target ``p_l`` lives in the state (``state.pipeline_state.target``); it is the
-goal ``p_h = 0`` after reset and can be set with :func:`set_target` (the skill level's
-sub-goals). Reward is the paper's eq. (1) (:mod:`hybrid_assembly.reward`), its terms in
+goal ``p_h = 0`` unless a trajectory level passes a ``retarget`` rule to :meth:`LInsertion.reset`
+and :meth:`LInsertion.step` (the skill level's sub-goals, set before each observation is
+built), or :func:`set_target` sets it. Reward is the paper's eq. (1) (:mod:`hybrid_assembly.robot.reward`), its terms in
 ``state.metrics``. An episode ends on success (seated within ``goal_tol_pos`` /
 ``goal_tol_rot`` of ``p_h``), on excessive force (fail-safe, gamma = -50), on a non-finite
 state, or after ``episode_length`` steps.
 
 The class implements Brax's ``Env`` interface, so Brax's wrappers and trainers run on it. All
-per-env state (physics, controller, target, sensor zero and bias, noise key, step count) is in
-``pipeline_state``. For Brax's trainers pass ``wrap_env_fn=hybrid_assembly.brax_training.wrap``:
+per-env state is in ``pipeline_state`` (:class:`LInsertionState`: physics, the controller's
+:class:`TickState`, the :class:`SensorCalibration`, target, noise key, step count). The 2 ms
+tick (:meth:`LInsertion.control_tick`) and the measurement (:meth:`LInsertion.measure`) take
+:class:`Kinematics`-shaped inputs and a raw F/T reading, so the CPU deployment wrapper calls
+them with what a robot has. For Brax's trainers pass ``wrap_env_fn=hybrid_assembly.learning.brax_training.wrap``:
 it reports the env's own time limit as a truncation (this env's ``done`` covers timeouts too)
 and resets a finished slot to a fresh start with fresh sensor noise, where Brax's
 ``AutoResetWrapper`` would replay the slot's first state.
@@ -41,6 +45,7 @@ and resets a finished slot to a fresh start with fresh sensor noise, where Brax'
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -52,7 +57,7 @@ from flax import struct
 from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from mujoco import mjx
 
-from hybrid_assembly import action_spaces, controller, failsafe, ik, reward, spatial, ur3e
+from hybrid_assembly.robot import action_spaces, controller, failsafe, ik, reward, spatial, ur3e
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,8 +109,22 @@ class LInsertionConfig:
             if len(getattr(self, f)) != 6:
                 raise ValueError(f"{f} must have 6 entries (x, y, z, phi, theta, psi)")
 
+    @classmethod
+    def migrate_dict(cls, data: dict) -> dict:
+        """Read the config dicts of older versions: ``controller.dt`` (the controller period,
+        now always the scene's physics step) is dropped where it agrees with the timestep."""
+        ctrl = data.get("controller")
+        if isinstance(ctrl, dict) and "dt" in ctrl:
+            step = (data.get("scene") or {}).get("timestep", scene_lib.SceneConfig().timestep)
+            if abs(float(ctrl["dt"]) - float(step)) > 1e-12:
+                raise ValueError(f"controller.dt = {ctrl['dt']} differs from scene.timestep = {step}; the controller "
+                                 f"ticks once per physics step")
+            data = {**data, "controller": {k: v for k, v in ctrl.items() if k != "dt"}}
+        return data
+
     @property
     def control_dt(self) -> float:
+        """The controller period: one tick per physics step (500 Hz as on the UR3e)."""
         return self.scene.timestep
 
     @property
@@ -130,20 +149,70 @@ def apply_overrides(cfg: LInsertionConfig, overrides: dict[str, Any] | None) -> 
 
 
 @struct.dataclass
+class SensorCalibration:
+    """How a raw F/T reading becomes the measured wrench: ``zero`` (the raw reading at reset,
+    sensor frame) is subtracted, ``bias`` (a residual offset after zeroing, task frame) added."""
+
+    zero: jnp.ndarray
+    bias: jnp.ndarray
+
+    @classmethod
+    def zeroed(cls, zero=None) -> SensorCalibration:
+        """Zeroed against ``zero`` (default none), no residual bias: what a deployed robot has."""
+        return cls(zero=jnp.zeros(6) if zero is None else jnp.asarray(zero, jnp.float32), bias=jnp.zeros(6))
+
+
+@struct.dataclass
+class TickState:
+    """What the 2 ms controller tick carries from one tick to the next."""
+
+    ctrl: controller.ControllerState
+    q_target: jnp.ndarray  # (6,) joint target last sent to the servos
+    stopped: jnp.ndarray  # bool: the force fail-safe stopped the arm
+
+    @classmethod
+    def start(cls, p, q) -> TickState:
+        """At rest at measured pose ``p`` and joints ``q``."""
+        return cls(ctrl=controller.init_state(p), q_target=jnp.asarray(q), stopped=jnp.zeros((), bool))
+
+
+@struct.dataclass
 class LInsertionState:
     """Per-env state carried in ``brax.envs.base.State.pipeline_state``."""
 
     data: mjx.Data
-    ctrl: controller.ControllerState
+    tick: TickState
+    calib: SensorCalibration
     target: jnp.ndarray  # (6,) tracking target p_l, task frame
-    q_target: jnp.ndarray  # (6,) joint target last sent to the servos
-    ft_zero: jnp.ndarray  # (6,) raw sensor reading at reset (sensor frame), subtracted
-    ft_bias: jnp.ndarray  # (6,) offset added after zeroing (task frame)
     rng: jnp.ndarray
     step: jnp.ndarray  # int32 policy steps since reset
     last_action: jnp.ndarray
-    stopped: jnp.ndarray  # bool: the force fail-safe stopped the arm
     wrench: jnp.ndarray  # (6,) mean measured contact wrench over the last policy step's ticks
+
+
+@struct.dataclass
+class Kinematics:
+    """The kinematic fields of MJX ``Data`` that :meth:`LInsertion.measure`,
+    :meth:`LInsertion.control_tick` and :meth:`LInsertion.true_pose` read (rotation
+    matrices ``[.., 3, 3]``); ``mjx.Data`` itself has them all."""
+
+    xpos: jnp.ndarray
+    xmat: jnp.ndarray
+    site_xpos: jnp.ndarray
+    site_xmat: jnp.ndarray
+    xanchor: jnp.ndarray
+    xaxis: jnp.ndarray
+    qpos: jnp.ndarray
+    qvel: jnp.ndarray
+
+    @classmethod
+    def from_mujoco(cls, d: mujoco.MjData, qpos=None, qvel=None) -> Kinematics:
+        """Native MuJoCo's forward kinematics (after ``mj_kinematics``), with the joint readings
+        ``qpos``/``qvel`` (default: ``d``'s own)."""
+        return cls(xpos=jnp.asarray(d.xpos), xmat=jnp.asarray(d.xmat.reshape(-1, 3, 3)),
+                   site_xpos=jnp.asarray(d.site_xpos), site_xmat=jnp.asarray(d.site_xmat.reshape(-1, 3, 3)),
+                   xanchor=jnp.asarray(d.xanchor), xaxis=jnp.asarray(d.xaxis),
+                   qpos=jnp.asarray(d.qpos if qpos is None else qpos), qvel=jnp.asarray(d.qvel if qvel is None else qvel))
 
 
 @struct.dataclass
@@ -162,15 +231,16 @@ class Measurement:
 class TickOutput:
     """What one controller tick decides (see :meth:`LInsertion.control_tick`)."""
 
-    ctrl: controller.ControllerState
-    q_target: jnp.ndarray  # joint target to send to the servos
-    stopped: jnp.ndarray  # force fail-safe latched
+    state: TickState  # the next tick's state; state.q_target is the joint target to send
     ik_ok: jnp.ndarray
     jvel_limited: jnp.ndarray
     violated: jnp.ndarray  # force limit exceeded in this tick
     wrench: jnp.ndarray  # measured wrench (task frame)
     p: jnp.ndarray  # measured pose (task frame)
 
+
+Retarget = Callable[[LInsertionState, jnp.ndarray], jnp.ndarray]
+"""``retarget(pipeline_state, p) -> p_l``: a trajectory level's rule for the next tracking target."""
 
 METRIC_KEYS = ("r_pose", "r_force", "r_gamma", "r_motion", "success", "force_violation", "ik_fail", "jvel_limited",
                "peak_force", "pos_error", "rot_error", "nan")
@@ -255,8 +325,20 @@ class LInsertion(brax_base.Env):
         pos, mat = d.site_xpos[self._true_part_site], d.site_xmat[self._true_part_site]
         return jnp.concatenate([tmat.T @ (pos - tpos), spatial.mat_to_euler(tmat.T @ mat)])
 
-    def measure(self, d: mjx.Data, ft_zero, ft_bias, noise) -> Measurement:
-        """Read pose, twist, Jacobian and wrench off the physics state (task frame).
+    def read_sensor(self, d) -> jnp.ndarray:
+        """The raw F/T reading (force, torque; sensor frame, MuJoCo's convention: the force the
+        wrist exerts on the tool) in a physics state's ``sensordata``."""
+        return jnp.concatenate([d.sensordata[self._force_adr:self._force_adr + 3],
+                                d.sensordata[self._torque_adr:self._torque_adr + 3]])
+
+    def measure(self, kin, raw_wrench, calib: SensorCalibration, noise=None) -> Measurement:
+        """Pose, twist, Jacobian and wrench (task frame) from kinematics and a raw F/T reading.
+
+        ``kin`` is anything with MJX ``Data``'s kinematic fields (``xpos``, ``xmat [.., 3, 3]``,
+        ``site_xpos``, ``site_xmat``, ``xanchor``, ``xaxis``, ``qvel``): the env passes
+        ``mjx.Data``, deployment a :class:`Kinematics` of native MuJoCo's forward kinematics.
+        ``raw_wrench`` is the sensor's reading (:meth:`read_sensor` in simulation, the robot's
+        F/T readout when deployed); ``noise`` (default none) is added to the measured wrench.
 
         The pose is the robot's belief: forward kinematics of the nominal grasp (site
         ``part_nominal``), as on the real robot.
@@ -264,18 +346,18 @@ class LInsertion(brax_base.Env):
         The wrench is the contact wrench the part exerts on its environment (the paper's
         ``f``, whose reference ``f_g`` is the force to apply), about the part frame's origin:
         the flange sensor reading, zeroed against ``ft_zero``, rotated into the task frame,
-        plus ``ft_bias`` and ``noise``. Pressing the part down onto the floor reads
+        plus ``calib.bias`` and ``noise``. Pressing the part down onto the floor reads
         ``f_z < 0``; the force loop ``K_p^f (f_g - f)`` then moves it up, away from the
         contact (a negative feedback loop).
         """
+        d = kin
         tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
         pos, mat = d.site_xpos[self._part_site], d.site_xmat[self._part_site]
         p = jnp.concatenate([tmat.T @ (pos - tpos), spatial.mat_to_euler(tmat.T @ mat)])
         jac = ik.hinge_jacobian(d.xanchor, d.xaxis, pos)
         twist_w = jac @ d.qvel
         p_dot = jnp.concatenate([tmat.T @ twist_w[:3], tmat.T @ twist_w[3:]])
-        raw = jnp.concatenate([d.sensordata[self._force_adr:self._force_adr + 3],
-                               d.sensordata[self._torque_adr:self._torque_adr + 3]]) - ft_zero
+        raw = jnp.asarray(raw_wrench) - calib.zero
         smat = d.site_xmat[self._flange_site]
         # The sensor gives the force the wrist exerts on the tool. With the tool quasi-static,
         # the environment's force on the part is its negative, and the part's force on the
@@ -284,7 +366,9 @@ class LInsertion(brax_base.Env):
         f_w = smat @ raw[:3]
         tau_flange_w = smat @ raw[3:]
         tau_w = tau_flange_w + jnp.cross(d.site_xpos[self._flange_site] - pos, f_w)
-        wrench = jnp.concatenate([tmat.T @ f_w, tmat.T @ tau_w]) + ft_bias + noise
+        wrench = jnp.concatenate([tmat.T @ f_w, tmat.T @ tau_w]) + calib.bias
+        if noise is not None:
+            wrench = wrench + noise
         return Measurement(p=p, p_dot=p_dot, wrench=wrench, jac=jac, pos=pos, mat=mat)
 
     def _noise(self, key):
@@ -307,7 +391,9 @@ class LInsertion(brax_base.Env):
         return jax.lax.fori_loop(0, iters, body, self._q_seed)
 
     # ------------------------------------------------------------------ Env API
-    def reset(self, rng: jax.Array) -> brax_base.State:
+    def reset(self, rng: jax.Array, retarget: Retarget | None = None) -> brax_base.State:
+        """A fresh episode from a start pose drawn with ``rng``; ``retarget`` (see :meth:`step`)
+        sets the first target before the observation is built."""
         cfg = self._config
         sys = self.sys
         rng, k_start, k_bias, k_noise = jax.random.split(rng, 4)
@@ -317,24 +403,22 @@ class LInsertion(brax_base.Env):
         q0 = self._ik_reset(sys, d, p0)
         d = d.replace(qpos=q0, qvel=jnp.zeros_like(d.qvel), ctrl=q0)
         d = mjx.forward(sys, d)
-        ft_zero = jnp.concatenate([d.sensordata[self._force_adr:self._force_adr + 3],
-                                   d.sensordata[self._torque_adr:self._torque_adr + 3]])
         bias_half = jnp.repeat(jnp.asarray(cfg.ft_bias_range), 3)
-        ft_bias = jax.random.uniform(k_bias, (6,), minval=-bias_half, maxval=bias_half)
-        meas = self.measure(d, ft_zero, ft_bias, self._noise(k_noise))
+        calib = SensorCalibration(zero=self.read_sensor(d),
+                                  bias=jax.random.uniform(k_bias, (6,), minval=-bias_half, maxval=bias_half))
+        meas = self.measure(d, self.read_sensor(d), calib, self._noise(k_noise))
         ps = LInsertionState(
             wrench=meas.wrench,
             data=d,
-            ctrl=controller.init_state(meas.p),
+            tick=TickState.start(meas.p, q0),
+            calib=calib,
             target=jnp.zeros(6),
-            q_target=q0,
-            ft_zero=ft_zero,
-            ft_bias=ft_bias,
             rng=rng,
             step=jnp.zeros((), jnp.int32),
             last_action=jnp.zeros(self.action_size),
-            stopped=jnp.zeros((), bool),
         )
+        if retarget is not None:
+            ps = ps.replace(target=retarget(ps, self.measure(d, self.read_sensor(d), calib).p))
         obs = self.observe(ps.target, meas.p, ps.wrench, meas.p_dot, ps.step, ps.last_action)
         metrics = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
         return brax_base.State(pipeline_state=ps, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
@@ -356,21 +440,23 @@ class LInsertion(brax_base.Env):
         ])
         return jnp.nan_to_num(obs, nan=0.0, posinf=10.0, neginf=-10.0)
 
-    def control_tick(self, d, ctrl: controller.ControllerState, q_target, stopped, gains, target, ft_zero, ft_bias,
-                     noise) -> TickOutput:
+    def control_tick(self, kin, raw_wrench, tick: TickState, gains, target, calib: SensorCalibration,
+                     noise=None) -> TickOutput:
         """One 2 ms controller tick: measure, parallel controller, one DLS IK step, fail-safe.
 
-        ``d`` is anything with MJX ``Data``'s kinematic fields (``xpos``, ``xmat [.., 3, 3]``,
-        ``site_xpos``, ``site_xmat``, ``xanchor``, ``xaxis``, ``qpos``, ``qvel``,
-        ``sensordata``): the env passes ``mjx.Data``, the CPU deployment wrapper a view of
-        native MuJoCo's ``MjData``, so training and deployment run this same function.
-        Returns the joint target to send (``q_target``) and the tick's fail-safe flags.
+        ``kin`` and ``raw_wrench`` as for :meth:`measure` (plus ``kin.qpos``): the env passes
+        ``mjx.Data`` and its sensor reading, the CPU deployment wrapper native MuJoCo's
+        kinematics and the robot's reading, so training and deployment run this same function.
+        Returns the next tick state (its ``q_target`` is the joint target to send) and the
+        tick's fail-safe flags.
         """
         cfg = self._config
         fs = cfg.failsafe
-        meas = self.measure(d, ft_zero, ft_bias, noise)
-        ctrl, _ = controller.control_step(cfg.controller, gains, ctrl, target, meas.p, meas.p_dot, meas.wrench,
-                                          jnp.asarray(cfg.f_goal))
+        d = kin
+        q_target, stopped = tick.q_target, tick.stopped
+        meas = self.measure(d, raw_wrench, calib, noise)
+        ctrl, _ = controller.control_step(cfg.controller, gains, tick.ctrl, target, meas.p, meas.p_dot, meas.wrench,
+                                          jnp.asarray(cfg.f_goal), cfg.control_dt)
         # Pose command (task frame) -> world -> one DLS step from the measured joints.
         tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
         pos_c = tpos + tmat @ ctrl.p_cmd[:3]
@@ -389,20 +475,17 @@ class LInsertion(brax_base.Env):
         stopped = stopped | violated
         q_hold = jnp.where(newly, d.qpos, q_target)
         q_new = jnp.where(stopped, q_hold, q_new)
-        return TickOutput(ctrl=ctrl, q_target=q_new, stopped=stopped, ik_ok=ik_ok, jvel_limited=v_lim,
+        return TickOutput(state=TickState(ctrl=ctrl, q_target=q_new, stopped=stopped), ik_ok=ik_ok, jvel_limited=v_lim,
                           violated=violated, wrench=meas.wrench, p=meas.p)
 
-    def retarget(self, state: brax_base.State, target: jax.Array) -> brax_base.State:
-        """Set the tracking target ``p_l`` of one env's state and refresh the pose-error part
-        of its observation (the wrench, twist and last-action parts are kept as measured)."""
-        ps = state.pipeline_state
-        target = jnp.broadcast_to(jnp.asarray(target, ps.target.dtype), ps.target.shape)
-        p = measure_state(self, state).p
-        p_e = spatial.pose_error(target, p) / jnp.asarray(self._config.reward.p_max)
-        obs = state.obs.at[:6].set(jnp.nan_to_num(p_e, nan=0.0, posinf=10.0, neginf=-10.0))
-        return state.replace(pipeline_state=ps.replace(target=target), obs=obs)
+    def step(self, state: brax_base.State, action: jax.Array, retarget: Retarget | None = None) -> brax_base.State:
+        """One 20 Hz policy step: ``n_substeps`` controller ticks and physics steps.
 
-    def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+        ``retarget(ps, p) -> p_l`` (a trajectory level, e.g. :class:`hybrid_assembly.imitation.guidance.GuidedEnv`)
+        sets the tracking target for the next step from the new state and its noise-free
+        measured pose, before the observation is built. The reward is that of the target
+        tracked during this step.
+        """
         cfg = self._config
         sys = self.sys
         ps: LInsertionState = state.pipeline_state
@@ -413,25 +496,22 @@ class LInsertion(brax_base.Env):
         keys = jax.random.split(k_ticks, cfg.n_substeps)
 
         def tick(carry, key):
-            d, ctrl, q_t, stopped, n_ik, n_v, peak, f_sum = carry
-            out = self.control_tick(d, ctrl, q_t, stopped, gains, ps.target, ps.ft_zero, ps.ft_bias, self._noise(key))
-            d = mjx.step(sys, d.replace(ctrl=out.q_target))
-            peak = jnp.maximum(peak, jnp.linalg.norm(out.wrench[:3]))
-            return (d, out.ctrl, out.q_target, out.stopped, n_ik + (~out.ik_ok), n_v + out.jvel_limited, peak,
-                    f_sum + out.wrench), None
+            d, tick_state, stats = carry
+            out = self.control_tick(d, self.read_sensor(d), tick_state, gains, ps.target, ps.calib, self._noise(key))
+            d = mjx.step(sys, d.replace(ctrl=out.state.q_target))
+            return (d, out.state, stats.add(out)), None
 
-        init = (ps.data, ps.ctrl, ps.q_target, ps.stopped, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
-                jnp.zeros(()), jnp.zeros(6))
-        (d, ctrl, q_t, stopped, n_ik, n_v, peak, f_sum), _ = jax.lax.scan(tick, init, keys)
+        (d, tick_state, stats), _ = jax.lax.scan(tick, (ps.data, ps.tick, _TickStats.zero()), keys)
 
-        ps = ps.replace(data=d, ctrl=ctrl, q_target=q_t, rng=rng, step=ps.step + 1, last_action=action,
-                        stopped=stopped, wrench=f_sum / cfg.n_substeps)
-        meas = self.measure(d, ps.ft_zero, ps.ft_bias, jnp.zeros(6))
+        ps = ps.replace(data=d, tick=tick_state, rng=rng, step=ps.step + 1, last_action=action,
+                        wrench=stats.wrench_sum / cfg.n_substeps)
+        stopped = tick_state.stopped
+        meas = self.measure(d, self.read_sensor(d), ps.calib)
         goal_err = spatial.pose_error(jnp.zeros(6), self.true_pose(d))
         pos_err = jnp.linalg.norm(goal_err[:3])
         rot_err = jnp.linalg.norm(goal_err[3:])
         nan = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
-        force_violation = stopped & ~state.pipeline_state.stopped
+        force_violation = stopped & ~state.pipeline_state.tick.stopped
         success = (pos_err < cfg.goal_tol_pos) & (rot_err < cfg.goal_tol_rot) & ~stopped & ~nan
         terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, meas.p), f_goal - ps.wrench,
                                     success, force_violation, ps.step, cfg.episode_length, action[:6])
@@ -439,15 +519,37 @@ class LInsertion(brax_base.Env):
         r = jnp.where(nan, 0.0, terms["total"])
         metrics = {
             "r_pose": terms["r_pose"], "r_force": terms["r_force"], "r_gamma": terms["r_gamma"], "r_motion": terms["r_motion"],
-            "success": success, "force_violation": force_violation, "ik_fail": n_ik, "jvel_limited": n_v,
-            "peak_force": peak, "pos_error": pos_err, "rot_error": rot_err, "nan": nan,
+            "success": success, "force_violation": force_violation, "ik_fail": stats.n_ik, "jvel_limited": stats.n_v,
+            "peak_force": stats.peak, "pos_error": pos_err, "rot_error": rot_err, "nan": nan,
         }
         # Same dtypes (and no weak types) as reset's, so a jitted step never retraces.
         # Keys that wrappers added (Brax's EvalWrapper adds "reward") pass through unchanged.
         metrics = {**state.metrics, **{k: jnp.asarray(metrics[k], jnp.float32) for k in METRIC_KEYS}}
+        if retarget is not None:
+            ps = ps.replace(target=retarget(ps, meas.p))
         obs = self.observe(ps.target, meas.p, ps.wrench, meas.p_dot, ps.step, ps.last_action)
         return state.replace(pipeline_state=ps, obs=obs, reward=jnp.asarray(r, jnp.float32),
                              done=done.astype(jnp.float32), metrics=metrics)
+
+
+@struct.dataclass
+class _TickStats:
+    """Fail-safe counts, peak force and wrench sum over one policy step's ticks."""
+
+    n_ik: jnp.ndarray
+    n_v: jnp.ndarray
+    peak: jnp.ndarray
+    wrench_sum: jnp.ndarray
+
+    @classmethod
+    def zero(cls) -> _TickStats:
+        return cls(n_ik=jnp.zeros((), jnp.int32), n_v=jnp.zeros((), jnp.int32), peak=jnp.zeros(()),
+                   wrench_sum=jnp.zeros(6))
+
+    def add(self, out: TickOutput) -> _TickStats:
+        return _TickStats(n_ik=self.n_ik + (~out.ik_ok), n_v=self.n_v + out.jvel_limited,
+                          peak=jnp.maximum(self.peak, jnp.linalg.norm(out.wrench[:3])),
+                          wrench_sum=self.wrench_sum + out.wrench)
 
 
 def set_target(state: brax_base.State, target: jax.Array) -> brax_base.State:
@@ -460,5 +562,5 @@ def set_target(state: brax_base.State, target: jax.Array) -> brax_base.State:
 def measure_state(env: LInsertion, state: brax_base.State) -> Measurement:
     """Noise-free measurement of one env's state (for logging and tools)."""
     ps = state.pipeline_state
-    return env.measure(ps.data, ps.ft_zero, ps.ft_bias, jnp.zeros(6))
+    return env.measure(ps.data, env.read_sensor(ps.data), ps.calib)
 

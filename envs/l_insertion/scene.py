@@ -33,7 +33,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from hybrid_assembly import ur3e
+from hybrid_assembly.robot import ur3e
 
 PART_GEOMS = ("part_leg", "part_foot")
 FIXTURE_GEOMS = ("fix_floor", "fix_ridge", "fix_lip", "fix_end", "fix_side_pos", "fix_side_neg")
@@ -212,3 +212,11 @@ def seated_clearances(cfg: SceneConfig) -> dict[str, float]:
         "y_foot_to_side_pos": float(fb["fix_side_pos"][0][1] - foot_hi[1]),
         "y_foot_to_side_neg": float(foot_lo[1] - fb["fix_side_neg"][1][1]),
     }
+
+
+def model_digest(cfg: SceneConfig) -> str:
+    """SHA-256 of the MJCF a scene config builds (identifies the robot + cell model; bundles
+    record it and deployment checks it)."""
+    import hashlib
+
+    return hashlib.sha256(scene_xml(cfg).encode()).hexdigest()

@@ -31,7 +31,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from hybrid_assembly import envs, scripted
+from hybrid_assembly import envs
+from hybrid_assembly.sim import scripted
 
 
 def git_sha() -> str:

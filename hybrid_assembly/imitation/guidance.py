@@ -23,18 +23,63 @@ The phase counter is the env's own step counter (``pipeline_state.step``), which
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 from brax.envs import base as brax_base
 
-from hybrid_assembly import hierarchy, skill
 from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.imitation import skill
+from hybrid_assembly.robot import action_spaces
 
-FRAMEWORKS = ("hgcil", "gcbc", "bc", "recorded", "vanilla")
+
+def _goal(fw, policy, reference, n, lead, step, p, current, p_h):
+    return p_h
+
+
+def _recorded(fw, policy, reference, n, lead, step, p, current, p_h):
+    return reference[jnp.minimum(step + 1, reference.shape[0] - 1)]
+
+
+def _subgoal(fw, policy, reference, n, lead, step, p, current, p_h):
+    return jnp.where(step % n == 0, policy(p, p_h), current)
+
+
+def _led_next_pose(fw, policy, reference, n, lead, step, p, current, p_h):
+    return p + lead * (policy(p, p_h) - p)
+
+
+@dataclasses.dataclass(frozen=True)
+class Framework:
+    """One trajectory framework: what it needs and its target rule."""
+
+    name: str
+    skill_method: str | None
+    """The skill-policy method it needs (None: no skill)."""
+    needs_reference: bool
+    """It follows a recorded trajectory."""
+    led: bool
+    """Its next-pose targets are led against the controller's lag (:func:`lead_factor`)."""
+    rule: Callable
+    """``rule(framework, policy, reference, n, lead, step, p, current, p_h) -> p_l``."""
+
+
+TABLE: dict[str, Framework] = {f.name: f for f in (
+    Framework("hgcil", "hgcil", False, False, _subgoal),
+    Framework("gcbc", "gcbc", False, True, _led_next_pose),
+    Framework("bc", "bc", False, True, _led_next_pose),
+    Framework("recorded", None, True, False, _recorded),
+    Framework("vanilla", None, False, False, _goal),
+)}
+"""The frameworks of the module table, by name: the one place that says what each needs."""
+
+FRAMEWORKS = tuple(TABLE)
 """Names accepted by :class:`GuidedEnv` (and ``--framework``)."""
 
-SKILL_METHOD = {"hgcil": "hgcil", "gcbc": "gcbc", "bc": "bc"}
+SKILL_METHOD = {n: f.skill_method for n, f in TABLE.items() if f.skill_method is not None}
 """The skill-policy method each framework needs (the others need none)."""
 
 
@@ -44,8 +89,12 @@ def check_framework(name: str) -> str:
     return name
 
 
-class GuidedEnv(brax_base.Env):
-    """The L-insertion env with its target ``p_l`` driven by a trajectory framework.
+class GuidedEnv(brax_base.Wrapper):
+    """The L-insertion env with its target ``p_l`` driven by a trajectory framework (a Brax
+    ``Wrapper``: everything but ``reset``/``step`` is the wrapped env's).
+
+    The framework's rule is handed to the env's ``reset``/``step`` as its ``retarget``, so the
+    target is set from the new state before the observation is built.
 
     Args:
       env: The L-insertion env (its ``p_h`` is the task-frame origin).
@@ -54,7 +103,7 @@ class GuidedEnv(brax_base.Env):
       reference: ``[T, 6]`` recorded poses at the policy rate, for ``recorded``.
       subgoal_every: ``n``, steps between HGCIL sub-goals.
       lead_pd: PD exponent whose controller lag the next-pose targets of gcbc/bc are led against
-        (:func:`hybrid_assembly.hierarchy.lead_factor`).
+        (:func:`lead_factor`).
       lead: The lead factor itself (overrides ``lead_pd``; bundles store it).
     """
 
@@ -68,68 +117,41 @@ class GuidedEnv(brax_base.Env):
                 raise ValueError(f"framework {framework!r} needs a trained {need} skill policy")
             if policy.config.method != need:
                 raise ValueError(f"framework {framework!r} needs a {need} skill policy, got {policy.config.method}")
-        if framework == "recorded":
+        if TABLE[framework].needs_reference:
             if reference is None or np.ndim(reference) != 2 or np.shape(reference)[1] != 6 or len(reference) < 2:
                 raise ValueError("framework 'recorded' needs a [T >= 2, 6] reference trajectory")
         if subgoal_every < 1:
             raise ValueError(f"subgoal_every must be >= 1, got {subgoal_every}")
-        self._env = env
+        super().__init__(env)
         self._framework = framework
         self._policy = policy
         self._reference = None if reference is None else jnp.asarray(reference, jnp.float32)
         self._n = int(subgoal_every)
         if lead is None:
-            lead = float(hierarchy.lead_factor(env, 1.0, lead_pd)) if framework in ("gcbc", "bc") else 1.0
+            lead = float(lead_factor(env, 1.0, lead_pd)) if TABLE[framework].led else 1.0
         self._lead = float(lead)
-        self._p_h = jnp.zeros(6)
-
-    # Brax Env API ---------------------------------------------------------------
-    @property
-    def unwrapped(self) -> env_lib.LInsertion:
-        return self._env
 
     @property
     def framework(self) -> str:
         return self._framework
 
     @property
-    def observation_size(self) -> int:
-        return self._env.observation_size
-
-    @property
-    def action_size(self) -> int:
-        return self._env.action_size
-
-    @property
-    def backend(self) -> str:
-        return self._env.backend
-
-    @property
-    def dt(self):
-        return self._env.dt
-
-    @property
-    def sys(self):
-        return self._env.sys
-
-    @property
     def lead(self) -> float:
         return self._lead
 
-    def target(self, state: brax_base.State) -> jax.Array:
-        """The target ``p_l`` the framework sets for this (unbatched) state."""
-        ps = state.pipeline_state
-        p = env_lib.measure_state(self._env, state).p
+    def retarget(self, ps: env_lib.LInsertionState, p: jax.Array) -> jax.Array:
+        """The target ``p_l`` the framework sets for one env's state at measured pose ``p``."""
         return next_target(self._framework, self._policy, self._reference, self._n, self._lead, ps.step, p, ps.target)
 
+    def target(self, state: brax_base.State) -> jax.Array:
+        """The target the framework sets for this (unbatched) Brax state."""
+        return self.retarget(state.pipeline_state, env_lib.measure_state(self.unwrapped, state).p)
 
     def reset(self, rng: jax.Array) -> brax_base.State:
-        state = self._env.reset(rng)
-        return self._env.retarget(state, self.target(state))
+        return self.env.reset(rng, retarget=self.retarget)
 
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
-        nxt = self._env.step(state, action)
-        return self._env.retarget(nxt, self.target(nxt))
+        return self.env.step(state, action, retarget=self.retarget)
 
 
 def next_target(framework: str, policy, reference, subgoal_every: int, lead: float, step, p, current, p_h=None):
@@ -137,11 +159,15 @@ def next_target(framework: str, policy, reference, subgoal_every: int, lead: flo
     (``current``: the target held so far). Training (:class:`GuidedEnv`) and the CPU
     deployment wrapper both call this."""
     p_h = jnp.zeros(6) if p_h is None else p_h
-    if framework == "vanilla":
-        return p_h
-    if framework == "recorded":
-        return reference[jnp.minimum(step + 1, reference.shape[0] - 1)]
-    new = policy(p, p_h)
-    if framework == "hgcil":
-        return jnp.where(step % subgoal_every == 0, new, current)
-    return p + lead * (new - p)
+    return TABLE[check_framework(framework)].rule(framework, policy, reference, subgoal_every, lead, step, p, current,
+                                                   p_h)
+
+
+def lead_factor(env: env_lib.LInsertion, s: float = 1.0, pd: float = 1.0) -> float:
+    """``1 / (1 - exp(-rate dt))``: how far to lead a next-pose target so that the nominal
+    controller (selection ``s``, PD exponent ``pd``), a first-order lag of rate
+    ``K_p / (1 + K_d)``, closes the move within about one policy step (see :mod:`hybrid_assembly.imitation.hierarchy`)."""
+    action = action_spaces.nominal_action(env.action_space, s=s, pd=pd)
+    gains = action_spaces.action_to_gains(env.action_space, env.config.gains, action)
+    rate = float(np.min(np.asarray(gains.kp_pos / (1.0 + gains.kd_pos))))
+    return 1.0 / (1.0 - np.exp(-rate * env.dt))

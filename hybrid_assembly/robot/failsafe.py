@@ -14,7 +14,7 @@ import dataclasses
 
 import jax.numpy as jnp
 
-from hybrid_assembly import ur3e
+from hybrid_assembly.robot import ur3e
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Training benchmark: our SAC against Brax's own SAC trainer on the same guided L-insertion env.
 
-Both train HGCIL+SAC (or the configured framework) on :class:`~hybrid_assembly.guidance.GuidedEnv`
+Both train HGCIL+SAC (or the configured framework) on :class:`~hybrid_assembly.imitation.guidance.GuidedEnv`
 with the same env count, network sizes (256x256 actor and critics), batch size, updates per
 env step, discount, learning rate, replay size and warm-up. Measured per trainer, in one
 process on one device: env steps/s, gradient updates/s, wall-clock (compilation included) to
@@ -16,7 +16,8 @@ import pathlib
 import tempfile
 import time
 
-from hybrid_assembly import bench, runs, train
+from hybrid_assembly.learning import runs, train
+from hybrid_assembly.sim import bench
 
 
 def run_ours(cfg: train.TrainConfig, budget_s: float, log=print, run_dir: pathlib.Path | None = None) -> dict:
@@ -44,7 +45,7 @@ def run_brax(cfg: train.TrainConfig, num_timesteps: int, num_evals: int, log=pri
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as brax_sac
 
-    from hybrid_assembly import brax_training
+    from hybrid_assembly.learning import brax_training
 
     t0 = time.perf_counter()
     pol, reference = train.trajectory_level(cfg, None, log)

@@ -32,16 +32,14 @@ import dataclasses
 import jax.numpy as jnp
 from flax import struct
 
-from hybrid_assembly.action_spaces import ControllerGains
-from hybrid_assembly.spatial import pose_error
+from hybrid_assembly.robot.action_spaces import ControllerGains
+from hybrid_assembly.robot.spatial import pose_error
 
 
 @dataclasses.dataclass(frozen=True)
 class ControllerConfig:
     """Static settings of the parallel controller."""
 
-    dt: float = 0.002
-    """Controller period [s] (500 Hz as on the UR3e)."""
     max_twist: tuple[float, ...] = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
     """Largest twist per axis [m/s, rad/s]; a larger delta is scaled down as a whole."""
     max_lead: tuple[float, ...] = (0.001, 0.001, 0.001, 0.004, 0.004, 0.004)
@@ -75,18 +73,20 @@ def control_step(
     p_dot: jnp.ndarray,
     f: jnp.ndarray,
     f_goal: jnp.ndarray,
+    dt: float,
 ) -> tuple[ControllerState, jnp.ndarray]:
-    """One controller tick.
+    """One controller tick of period ``dt`` (the env's ``control_dt``: the scene's physics step).
 
     Args:
       cfg: static configuration.
-      gains: controller parameters from the action (see :mod:`hybrid_assembly.action_spaces`).
+      gains: controller parameters from the action (see :mod:`hybrid_assembly.robot.action_spaces`).
       state: previous controller state.
       p_target: tracking target p_l (6,).
       p: measured pose (6,).
       p_dot: measured twist (6,) [m/s, rad/s].
       f: measured contact wrench (6,) [N, N m] the part exerts, task frame.
       f_goal: reference wrench f_g (6,).
+      dt: tick period [s].
 
     Returns:
       ``(new_state, delta)``: the new state (whose ``p_cmd`` is the pose command to send) and
@@ -98,13 +98,13 @@ def control_step(
     lim = jnp.asarray(cfg.int_limit)
     # Conditional integration: an axis accumulates only the share (1 - s) the force loop has
     # on it, so a position-controlled axis does not wind up an integral it cannot act on.
-    f_int = jnp.clip(state.f_int + (1.0 - gains.s) * f_e * cfg.dt, -lim, lim)
+    f_int = jnp.clip(state.f_int + (1.0 - gains.s) * f_e * dt, -lim, lim)
     u_pi = gains.kp_force * f_e + gains.ki_force * f_int
     delta = gains.s * (u_pd + gains.a_p) + (1.0 - gains.s) * u_pi
     # One scale for the whole twist keeps its direction (a straight target stays straight).
     ratio = jnp.max(jnp.abs(delta) / jnp.asarray(cfg.max_twist))
     delta = delta / jnp.maximum(ratio, 1.0)
     lead = jnp.asarray(cfg.max_lead)
-    p_cmd = state.p_cmd + delta * cfg.dt
+    p_cmd = state.p_cmd + delta * dt
     p_cmd = p + jnp.clip(pose_error(p_cmd, p), -lead, lead)
     return ControllerState(p_cmd=p_cmd, f_int=f_int), delta

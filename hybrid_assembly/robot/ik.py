@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from hybrid_assembly.spatial import rotvec_from_mat
+from hybrid_assembly.robot.spatial import rotvec_from_mat
 
 
 def hinge_jacobian(xanchor: jnp.ndarray, xaxis: jnp.ndarray, point: jnp.ndarray) -> jnp.ndarray:

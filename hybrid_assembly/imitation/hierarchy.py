@@ -24,8 +24,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly import action_spaces, skill
 from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.imitation import guidance, skill
+from hybrid_assembly.robot import action_spaces
+from hybrid_assembly.sim import rollout
 
 
 def score(p: jnp.ndarray, p_h: jnp.ndarray, lam_pos: float = 20.0, lam_rot: float = 3.0) -> jnp.ndarray:
@@ -53,16 +55,6 @@ class ExecConfig:
     """Lead the next-pose targets of GCBC/BC to undo the controller's lag (see module doc)."""
 
 
-def lead_factor(env: env_lib.LInsertion, s: float = 1.0, pd: float = 1.0) -> float:
-    """``1 / (1 - exp(-rate dt))``: how far to lead a next-pose target so that the nominal
-    controller (selection ``s``, PD exponent ``pd``), a first-order lag of rate
-    ``K_p / (1 + K_d)``, closes the move within about one policy step (see module doc)."""
-    action = action_spaces.nominal_action(env.action_space, s=s, pd=pd)
-    gains = action_spaces.action_to_gains(env.action_space, env.config.gains, action)
-    rate = float(np.min(np.asarray(gains.kp_pos / (1.0 + gains.kd_pos))))
-    return 1.0 / (1.0 - np.exp(-rate * env.dt))
-
-
 def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
     """Jitted ``rollout(policy, keys, p_h) -> log`` for a batch of trials (one key each).
 
@@ -70,35 +62,31 @@ def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
     ``score``, ``done``, ``success`` and ``force_violation``.
     """
     action = action_spaces.nominal_action(env.action_space, s=cfg.s, pd=cfg.pd)
-    lead = lead_factor(env, cfg.s, cfg.pd) if cfg.lead else 1.0
+    lead = guidance.lead_factor(env, cfg.s, cfg.pd) if cfg.lead else 1.0
 
     def one(policy: skill.SkillPolicy, key, p_h):
         state = env.reset(key)
         p0 = env_lib.measure_state(env, state).p
         method = policy.config.method
 
-        def step(carry, i):
-            state, target, ended = carry
+        def step(state, i):
             p = env_lib.measure_state(env, state).p
-            new = policy(p, p_h)
-            if method == "hgcil":
-                target = jnp.where(i % cfg.subgoal_every == 0, new, target)
-            else:
-                target = p + lead * (new - p)
-            nxt = env.step(env_lib.set_target(state, target), action)
-            p_true = env.true_pose(nxt.pipeline_state.data)
-            c = score(p_true, p_h)
-            frozen = ended
-            nxt = jax.tree.map(lambda a, b: jnp.where(frozen, a, b), state, nxt)
-            p_true = env.true_pose(nxt.pipeline_state.data)
-            c = jnp.where(frozen, score(p_true, p_h), c)
-            ended = ended | (c > cfg.score_threshold) | (nxt.done > 0)
-            log = {"pose": p_true, "target": target, "score": c, "done": ended,
-                   "success": nxt.metrics["success"], "force_violation": nxt.metrics["force_violation"]}
-            return (nxt, target, ended), log
+            # The trajectory level's own rule (the one GuidedEnv and deployment use).
+            target = guidance.next_target(method, policy, None, cfg.subgoal_every, lead, i, p, state.pipeline_state.target,
+                                          p_h)
+            return env.step(env_lib.set_target(state, target), action)
 
-        init = (state, p0, jnp.zeros((), bool))
-        _, log = jax.lax.scan(step, init, jnp.arange(cfg.max_steps))
+        def trial_score(s):
+            return score(env.true_pose(s.pipeline_state.data), p_h)
+
+        def record(nxt, ended, i):
+            return {"pose": env.true_pose(nxt.pipeline_state.data), "target": nxt.pipeline_state.target,
+                    "score": trial_score(nxt), "done": ended, "success": nxt.metrics["success"],
+                    "force_violation": nxt.metrics["force_violation"]}
+
+        _, log = rollout.rollout(step, state.replace(pipeline_state=state.pipeline_state.replace(target=p0)),
+                                 cfg.max_steps, done_fn=lambda s: (trial_score(s) > cfg.score_threshold) | (s.done > 0),
+                                 record=record)
         log["start"] = p0
         return log
 
@@ -151,8 +139,8 @@ def subgoal_chain(policy: skill.SkillPolicy, p0, phases: int = 10, p_h=None) -> 
 def chain_clearance(env: env_lib.LInsertion, chain: np.ndarray, samples_per_move: int = 25) -> np.ndarray:
     """Smallest part-fixture signed distance [m] along each straight move of ``chain`` (one per
     move; ``inf`` where nothing is within contact range), placed by exact IK on the compiled
-    model (:func:`hybrid_assembly.scripted.kinematic_min_distance`)."""
-    from hybrid_assembly import scripted
+    model (:func:`hybrid_assembly.sim.scripted.kinematic_min_distance`)."""
+    from hybrid_assembly.sim import scripted
 
     return np.array([scripted.kinematic_min_distance(env, chain[i:i + 2], samples_per_move)
                      for i in range(len(chain) - 1)])

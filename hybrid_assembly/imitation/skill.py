@@ -1,7 +1,7 @@
 """Skill policies: HGCIL and its baselines GCBC-relabeling and BC (paper Sec. IV-A).
 
 One network and one training loop for three methods, differing only in the dataset
-(:mod:`hybrid_assembly.relabel`):
+(:mod:`hybrid_assembly.imitation.relabel`):
 
 =========  ======================  ==================  ==================================
 method     input                   target              data
@@ -37,9 +37,9 @@ import numpy as np
 import optax
 from flax import serialization, struct
 
-from hybrid_assembly import demos_io, relabel
+from hybrid_assembly.imitation import demos_io, relabel
 
-METHODS = ("hgcil", "gcbc", "bc")
+METHODS = relabel.METHODS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -317,8 +317,9 @@ def plot_history(history: dict, path: pathlib.Path, method: str) -> None:
     plt.close(fig)
 
 
-def write_eval(out: pathlib.Path, stats) -> None:
-    """``eval.csv`` (one row per trial) and ``eval.png`` (x, z, theta of every trial)."""
+def write_eval(out: pathlib.Path, stats, policy_dt: float) -> None:
+    """``eval.csv`` (one row per trial) and ``eval.png`` (x, z, theta of every trial against
+    time, ``policy_dt`` seconds per step)."""
     import csv
 
     import matplotlib
@@ -338,7 +339,7 @@ def write_eval(out: pathlib.Path, stats) -> None:
     for b in range(len(stats.final_score)):
         end = int(stats.steps[b])
         poses = np.concatenate([stats.starts[b][None], stats.poses[b, :end]])
-        t = np.arange(len(poses)) * 0.05
+        t = np.arange(len(poses)) * policy_dt
         for j, (k, sc) in enumerate(((0, 1e3), (2, 1e3), (4, np.rad2deg(1)))):
             ax[j].plot(t, poses[:, k] * sc, lw=0.8, alpha=0.7)
     for a, lab in zip(ax, ("x [mm]", "z [mm]", "theta [deg]")):

@@ -2,7 +2,7 @@
 
 A demonstration is a time series of object poses ``p = (x, y, z, phi, theta, psi)`` in the
 task frame (fixture G): positions in metres, Euler angles in radians with
-``R = Rz(psi) Ry(theta) Rx(phi)`` (the convention of :mod:`hybrid_assembly.spatial`), time in
+``R = Rz(psi) Ry(theta) Rx(phi)`` (the convention of :mod:`hybrid_assembly.robot.spatial`), time in
 seconds. The seated goal pose is ``p_h = 0``. The paper records every 4 ms (bilateral
 teleoperation, 250 Hz) or every 10 ms (AR markers, 100 Hz).
 

@@ -1,8 +1,8 @@
 """Deployment: replay an exported bundle on the UR3e at its real rates, CPU only.
 
 The wrapper runs the *same* ``jnp`` functions as training, jitted for the CPU: the
-framework's target rule (:func:`hybrid_assembly.guidance.next_target`), the observation
-(``LInsertion.observe``), the actor (:meth:`hybrid_assembly.bundle.Bundle.act`) and the 2 ms
+framework's target rule (:func:`hybrid_assembly.imitation.guidance.next_target`), the observation
+(``LInsertion.observe``), the actor (:meth:`hybrid_assembly.deployment.bundle.Bundle.act`) and the 2 ms
 controller tick with IK and fail-safe (:meth:`LInsertion.control_tick`). Kinematics come
 from native MuJoCo forward kinematics of the robot's joint readings (on hardware, the same
 model is the robot's FK); as in training, each tick sees kinematics one 2 ms cycle old.
@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import hashlib
 import json
 import pathlib
 from typing import Any
@@ -30,17 +29,13 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from flax import struct
 
-from hybrid_assembly import action_spaces, controller, guidance
-from hybrid_assembly import bundle as bundle_lib
+from hybrid_assembly.deployment import bundle as bundle_lib
 from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly.envs.l_insertion import scene as scene_lib
-
-
-def model_digest(scene_cfg: scene_lib.SceneConfig) -> str:
-    """SHA-256 of the MJCF the scene config builds (identifies the robot + cell model)."""
-    return hashlib.sha256(scene_lib.scene_xml(scene_cfg).encode()).hexdigest()
+from hybrid_assembly.imitation import guidance
+from hybrid_assembly.robot import action_spaces
+from hybrid_assembly.sim import rollout
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +74,7 @@ def check_bundle(b: bundle_lib.Bundle, cfg: DeployConfig) -> None:
         fields = [f.name for f in dataclasses.fields(cfg.gains) if getattr(cfg.gains, f.name) != getattr(env_cfg.gains, f.name)]
         diffs.append(f"controller ranges differ in {fields}")
     if b.meta.get("model_sha256") is not None:
-        want = cfg.model_sha256 or model_digest(env_cfg.scene)
+        want = cfg.model_sha256 or scene_lib.model_digest(env_cfg.scene)
         if b.meta["model_sha256"] != want:
             diffs.append("robot model: the bundle was trained on a different MJCF (model_sha256 differs)")
     if diffs:
@@ -156,7 +151,7 @@ class MuJoCoRobot(Robot):
 class URRtdeRobot(Robot):
     """A UR3e through ``ur-rtde`` (optional extra ``[ur]``); NOT run on hardware yet.
 
-    ``servoJ(q, 0, 0, 0.002, lookahead, gain)`` every cycle, paced with ``initPeriod`` /
+    ``servoJ(q, 0, 0, 1 / control_hz, lookahead, gain)`` every cycle, paced with ``initPeriod`` /
     ``waitPeriod``; joints from ``getActualQ`` / ``getActualQd``; the wrench from
     ``getActualTCPForce`` (base frame, TCP set to the flange); ``zeroFtSensor`` at reset.
     ``control`` and ``receive`` may be injected (tests pass a recording stand-in).
@@ -165,7 +160,8 @@ class URRtdeRobot(Robot):
     wrench_frame = "base"
 
     def __init__(self, host: str = "192.168.1.10", control: Any = None, receive: Any = None, lookahead: float = 0.1,
-                 gain: float = 300.0, move_speed: float = 0.3, move_accel: float = 0.5):
+                 gain: float = 300.0, move_speed: float = 0.3, move_accel: float = 0.5,
+                 control_hz: float = DeployConfig.control_hz):
         if control is None or receive is None:
             try:
                 import rtde_control
@@ -177,7 +173,7 @@ class URRtdeRobot(Robot):
         self.control, self.receive = control, receive
         self.lookahead, self.gain = lookahead, gain
         self.move_speed, self.move_accel = move_speed, move_accel
-        self.dt = 0.002
+        self.dt = 1.0 / control_hz  # the servo period, as DeployConfig checks the bundle against
 
     def reset(self, q0):
         self.control.moveJ(list(map(float, q0)), self.move_speed, self.move_accel)
@@ -200,30 +196,6 @@ class URRtdeRobot(Robot):
 
 
 # ----------------------------------------------------------------------------- the wrapper
-
-
-@struct.dataclass
-class _View:
-    """MJX-``Data``-shaped kinematic fields for :meth:`LInsertion.control_tick`."""
-
-    xpos: jax.Array
-    xmat: jax.Array
-    site_xpos: jax.Array
-    site_xmat: jax.Array
-    xanchor: jax.Array
-    xaxis: jax.Array
-    qpos: jax.Array
-    qvel: jax.Array
-    sensordata: jax.Array
-
-
-def _data_view(d: mujoco.MjData, q, qd, sensordata) -> _View:
-    """A native ``MjData``'s kinematics shaped like MJX ``Data`` (3x3 rotation matrices), so the
-    env's own ``measure`` / ``true_pose`` / ``control_tick`` read it unchanged."""
-    return _View(xpos=jnp.asarray(d.xpos), xmat=jnp.asarray(d.xmat.reshape(-1, 3, 3)),
-                 site_xpos=jnp.asarray(d.site_xpos), site_xmat=jnp.asarray(d.site_xmat.reshape(-1, 3, 3)),
-                 xanchor=jnp.asarray(d.xanchor), xaxis=jnp.asarray(d.xaxis), qpos=jnp.asarray(q),
-                 qvel=jnp.asarray(qd), sensordata=jnp.asarray(sensordata))
 
 
 @dataclasses.dataclass
@@ -269,26 +241,23 @@ class Deployer:
         self.robot = robot if robot is not None else MuJoCoRobot(m)
         self._kin = mujoco.MjData(m)
         self._fk_now = mujoco.MjData(m)
-        self._f = int(m.sensor_adr[m.sensor("ft_force").id])
-        self._t = int(m.sensor_adr[m.sensor("ft_torque").id])
         self._flange = m.site("flange").id
-        self._nsensor = m.nsensordata
         self._space = self.env.action_space
         lead = float(b.meta.get("lead", 1.0))
         fw, pol, ref, n = b.framework, b.skill, b.reference, b.subgoal_every
         env = self.env
         cfg = env.config
 
-        def policy_step(view, target, last_action, step, ft_zero, wrench):
-            meas = env.measure(view, ft_zero, jnp.zeros(6), jnp.zeros(6))
+        def policy_step(kin, raw, calib, target, last_action, step, wrench):
+            meas = env.measure(kin, raw, calib)
             target = guidance.next_target(fw, pol, ref, n, lead, step, meas.p, target)
             obs = env.observe(target, meas.p, wrench, meas.p_dot, step, last_action)
-            action = jnp.clip(b.act(obs), -1.0, 1.0)
+            action = b.act(obs)  # tanh: already in [-1, 1]
             gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
             return obs, action, gains, target, meas
 
-        def tick(view, ctrl, q_target, stopped, gains, target, ft_zero):
-            return env.control_tick(view, ctrl, q_target, stopped, gains, target, ft_zero, jnp.zeros(6), jnp.zeros(6))
+        def tick(kin, raw, tick_state, gains, target, calib):
+            return env.control_tick(kin, raw, tick_state, gains, target, calib)
 
         self._policy_step = jax.jit(policy_step)
         self._tick = jax.jit(tick)
@@ -310,20 +279,19 @@ class Deployer:
         r = self.flange_rotation(q)
         return np.concatenate([-(r.T @ wrench[:3]), -(r.T @ wrench[3:])])
 
-    def _view(self, q_fk, q, qd, raw) -> _View:
+    def _kinematics(self, q_fk, q, qd) -> env_lib.Kinematics:
+        """Forward kinematics of the joints ``q_fk`` (one 2 ms cycle old, as in training) with
+        the joint readings ``q``, ``qd``."""
         m, d = self.env.mj_model, self._kin
         d.qpos[:] = q_fk
         mujoco.mj_kinematics(m, d)
-        sens = np.zeros(self._nsensor)
-        sens[self._f:self._f + 3], sens[self._t:self._t + 3] = raw[:3], raw[3:]
-        return _data_view(d, q, qd, sens)
+        return env_lib.Kinematics.from_mujoco(d, q, qd)
 
     def true_pose(self) -> np.ndarray | None:
         """L's true pose in the task frame where the robot is simulated (None on hardware)."""
         if not isinstance(self.robot, MuJoCoRobot):
             return None
-        d = self.robot.data
-        return np.asarray(self.env.true_pose(_data_view(d, d.qpos, d.qvel, d.sensordata)))
+        return np.asarray(self.env.true_pose(env_lib.Kinematics.from_mujoco(self.robot.data)))
 
     # -- one episode -----------------------------------------------------------------
     def run_episode(self, q0: np.ndarray, max_steps: int | None = None, video: VideoRecorder | None = None) -> EpisodeLog:
@@ -341,13 +309,11 @@ class Deployer:
         mujoco.mj_kinematics(self.env.mj_model, self._kin)
         # MuJoCo's sensor is zeroed here in software, as the env does at reset; ur-rtde zeroes the
         # real sensor in Robot.reset (zeroFtSensor), so its readings arrive zeroed.
-        first = self._raw_sensor(robot.read_wrench(), q)
-        ft_zero = jnp.asarray(first) if robot.wrench_frame == "sensor" else jnp.zeros(6)
-        view = self._view(q_fk, q, qd, first)
-        meas0 = self.env.measure(view, ft_zero, jnp.zeros(6), jnp.zeros(6))
-        ctrl = controller.init_state(meas0.p)
-        q_target = jnp.asarray(q)
-        stopped = jnp.zeros((), bool)
+        raw = jnp.asarray(self._raw_sensor(robot.read_wrench(), q))
+        calib = env_lib.SensorCalibration.zeroed(raw if robot.wrench_frame == "sensor" else None)
+        kin = self._kinematics(q_fk, q, qd)
+        meas0 = self.env.measure(kin, raw, calib)
+        tick = env_lib.TickState.start(meas0.p, q)
         target = jnp.zeros(6)
         last_action = jnp.zeros(self._space.size)
         logs = {k: [] for k in ("pose", "pose_error", "wrench", "target", "kp_pos", "kp_force", "s", "failsafe", "obs",
@@ -355,13 +321,14 @@ class Deployer:
         sent, peak_f, peak_t, outcome, success_step = [], 0.0, 0.0, "timeout", None
         w_mean = meas0.wrench  # the step-mean wrench the observation carries (env.step averages likewise)
         for step in range(steps):
-            obs, action, gains, target, meas = self._policy_step(view, target, last_action, jnp.asarray(step, jnp.int32),
-                                                                 ft_zero, w_mean)
+            obs, action, gains, target, meas = self._policy_step(kin, raw, calib, target, last_action,
+                                                                 jnp.asarray(step, jnp.int32), w_mean)
             code = 0
             w_sum = np.zeros(6)
             for _ in range(cfg.n_substeps):
-                out = self._tick(view, ctrl, q_target, stopped, gains, target, ft_zero)
-                ctrl, stopped = out.ctrl, out.stopped
+                out = self._tick(kin, raw, tick, gains, target, calib)
+                q_prev = np.asarray(tick.q_target, float)
+                tick = out.state
                 w = np.asarray(out.wrench)
                 w_sum += w
                 f_n, t_n = float(np.linalg.norm(w[:3])), float(np.linalg.norm(w[3:]))
@@ -372,17 +339,17 @@ class Deployer:
                     code |= 8
                     outcome = "hard_limit"
                     break
-                q_cmd = np.asarray(out.q_target, float)
+                q_cmd = np.asarray(tick.q_target, float)
                 # UR3e joint speed limits, enforced again on what is sent (against the last command,
                 # as the fail-safe does; a no-op unless something upstream is wrong).
-                q_prev = np.asarray(q_target, float)
                 q_cmd = q_prev + np.clip(q_cmd - q_prev, -speed * dt, speed * dt)
                 robot.send_joint_targets(q_cmd)
                 sent.append(q_cmd)
-                q_target = jnp.asarray(q_cmd)
+                tick = tick.replace(q_target=jnp.asarray(q_cmd))
                 q_fk = q
                 q, qd = robot.read_joints()
-                view = self._view(q_fk, q, qd, self._raw_sensor(robot.read_wrench(), q))
+                kin = self._kinematics(q_fk, q, qd)
+                raw = jnp.asarray(self._raw_sensor(robot.read_wrench(), q))
             last_action = action
             w_mean = jnp.asarray(w_sum / cfg.n_substeps, jnp.float32)
             if video is not None and isinstance(robot, MuJoCoRobot):
@@ -390,16 +357,16 @@ class Deployer:
             p_e = np.asarray(env_lib.spatial.pose_error(target, meas.p))
             for k, v in (("pose", meas.p), ("pose_error", p_e), ("wrench", meas.wrench), ("target", target),
                          ("kp_pos", gains.kp_pos), ("kp_force", gains.kp_force), ("s", gains.s), ("failsafe", code),
-                         ("obs", obs), ("action", action), ("p_cmd", ctrl.p_cmd)):
+                         ("obs", obs), ("action", action), ("p_cmd", tick.ctrl.p_cmd)):
                 logs[k].append(np.asarray(v))
             if outcome == "hard_limit":
                 break
-            if bool(stopped):
+            if bool(tick.stopped):
                 outcome = "force_failsafe"
                 robot.stop()
                 break
             tp = self.true_pose()
-            pose_now = tp if tp is not None else np.asarray(self.env.measure(view, ft_zero, jnp.zeros(6), jnp.zeros(6)).p)
+            pose_now = tp if tp is not None else np.asarray(self.env.measure(kin, raw, calib).p)
             e = np.asarray(env_lib.spatial.pose_error(jnp.zeros(6), jnp.asarray(pose_now)))
             if np.linalg.norm(e[:3]) < cfg.goal_tol_pos and np.linalg.norm(e[3:]) < cfg.goal_tol_rot:
                 outcome, success_step = "seated", step + 1
@@ -414,10 +381,38 @@ class Deployer:
         return EpisodeLog(time=np.arange(1, n + 1) * cfg.policy_dt, q_targets=np.asarray(sent), summary=summary, **arr)
 
 
-def start_joints(env: env_lib.LInsertion, keys) -> np.ndarray:
-    """Joint configurations of the MJX env's resets for ``keys`` (the paper's start poses)."""
-    states = jax.jit(jax.vmap(env.reset))(keys)
-    return np.asarray(states.pipeline_state.data.qpos)
+def run_episodes(dep: Deployer, starts: np.ndarray, out: pathlib.Path, max_steps: int | None = None,
+                 video: pathlib.Path | None = None, compare: Deployer | None = None, meta: dict | None = None,
+                 log=print) -> dict:
+    """``deploy run``: one episode per start pose (task frame, reached by IK), each logged to
+    ``out/episode_NNN.npz``; ``out/summary.json`` and ``out/fig8.png`` (the first episode,
+    beside ``compare``'s from the same start if given); ``video`` films the first episode."""
+    import time
+
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summaries, first = [], None
+    for i, p0 in enumerate(starts):
+        q0 = dep.env.solve_ik_cpu(p0)
+        rec = VideoRecorder(dep.env.mj_model, video) if (video is not None and i == 0) else None
+        t0 = time.perf_counter()
+        ep = dep.run_episode(q0, max_steps, video=rec)
+        ep.save(out / f"episode_{i:03d}.npz")
+        s = {**ep.summary, "episode": i, "start_pose": [float(v) for v in p0], "wall_s": time.perf_counter() - t0}
+        summaries.append(s)
+        first = first or ep
+        t_ins = f"{s['time_to_insert_s']:.2f} s" if s["time_to_insert_s"] else "-"
+        log(f"  episode {i}: {s['outcome']:<14} time to insert {t_ins:>7}  peak force {s['peak_force_n']:.1f} N  "
+            f"peak torque {s['peak_torque_nm']:.2f} N m  ({s['wall_s']:.1f} s wall)")
+        if rec is not None:
+            log(f"  wrote {rec.write()}")
+    cols = [("policy", first)]
+    if compare is not None:
+        cols = [("compared", compare.run_episode(compare.env.solve_ik_cpu(starts[0]), max_steps)), ("policy", first)]
+    plot_policy(out / "fig8.png", cols)
+    summary = {**(meta or {}), "success_rate": float(np.mean([s["success"] for s in summaries])), "episodes": summaries}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
 
 
 def plot_policy(path: pathlib.Path, logs: list[tuple[str, EpisodeLog]]) -> None:
@@ -514,23 +509,15 @@ def make_mjx_evaluate(b: bundle_lib.Bundle, noise: bool = False):
     genv = guidance.GuidedEnv(base, b.framework, policy=b.skill, reference=None if b.reference is None else np.asarray(b.reference),
                               subgoal_every=b.subgoal_every, lead=b.meta.get("lead"))
 
-    def one(key):
-        s = genv.reset(key)
+    v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
 
-        def cond(c):
-            return (c[-1] < cfg.episode_length) & ~c[1]
+    def evaluate(keys):
+        s0 = v_reset(keys)
+        stats = rollout.run_episodes(v_step, lambda s: b.act(s.obs), s0, cfg.episode_length)
+        return {"success": stats.success, "steps": stats.steps.astype(jnp.int32), "peak_force": stats.peak_force,
+                "q0": s0.pipeline_state.data.qpos}
 
-        def body(c):
-            s, done, succ, steps, peak, i = c
-            n = genv.step(s, b.act(s.obs))
-            m = n.metrics
-            return (n, n.done > 0, succ | (m["success"] > 0), steps + 1, jnp.maximum(peak, m["peak_force"]), i + 1)
-
-        c = (s, jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros((), jnp.int32))
-        _, _, succ, steps, peak, _ = jax.lax.while_loop(cond, body, c)
-        return {"success": succ, "steps": steps, "peak_force": peak, "q0": s.pipeline_state.data.qpos}
-
-    return jax.jit(jax.vmap(one)), base
+    return jax.jit(evaluate), base
 
 
 def sim_to_sim(b: bundle_lib.Bundle, episodes: int, seed: int = 0, log=print) -> tuple[list[dict], dict]:

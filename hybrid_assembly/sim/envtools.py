@@ -9,9 +9,9 @@ import pathlib
 import mujoco
 import numpy as np
 
-from hybrid_assembly import ur3e
 from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly.envs.l_insertion import scene as scene_lib
+from hybrid_assembly.robot import ur3e
 
 _GEOM_TYPES = {int(v): k for k, v in mujoco.mjtGeom.__members__.items()}
 

@@ -28,8 +28,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly import action_spaces, demos_io, envs, scripted
+from hybrid_assembly import envs
 from hybrid_assembly.envs.l_insertion import measure_state
+from hybrid_assembly.envs.l_insertion import scene as scene_lib
+from hybrid_assembly.imitation import demos_io
+from hybrid_assembly.robot import action_spaces
+from hybrid_assembly.sim import scripted
 
 MM = 1e-3
 
@@ -131,7 +135,7 @@ def generate(seed: int, cfg: DemoGenConfig = DemoGenConfig(), log=print) -> list
     All candidates of one round run in lockstep (``vmap`` over envs, one ``lax.scan``).
     """
     dt = cfg.dt
-    n_sub = int(round(dt / 0.002))
+    n_sub = int(round(dt / scene_lib.SceneConfig().timestep))  # controller ticks per demo sample
     # The operator stops only once L is fully home (tighter than the env's success test), so
     # every demonstration ends at the seated goal p_h.
     env = envs.load("l_insertion", config_overrides={"n_substeps": n_sub, "episode_length": 1_000_000,
@@ -176,7 +180,7 @@ def generate(seed: int, cfg: DemoGenConfig = DemoGenConfig(), log=print) -> list
             split = "validation" if i >= cfg.n_demos - cfg.n_validation else "train"
             demos[i] = demos_io.Demo(time=time, pose=pose, source=cfg.source, name=f"demo_{i:02d}",
                                      meta={"seed": seed, "index": i, "tries": tries[i], "split": split,
-                                           "rate_hz": 1.0 / dt, "generator": "hybrid_assembly.demos",
+                                           "rate_hz": 1.0 / dt, "generator": "hybrid_assembly.imitation.demos",
                                            "time_to_seat_s": float(np.flatnonzero(succ)[0] * dt)})
             log(f"  demo_{i:02d}: seated after {demos[i].meta['time_to_seat_s']:.2f} s, "
                 f"{len(pose)} samples ({split}, try {tries[i]})")

@@ -33,10 +33,17 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
-from hybrid_assembly import bench, configs, loggers, skill, train
+from hybrid_assembly import configs
+from hybrid_assembly.imitation import skill
+from hybrid_assembly.learning import loggers, train
+from hybrid_assembly.learning.policy import Policy
+from hybrid_assembly.sim import bench
 
 RUN_FORMAT = "hybrid-assembly-run"
-RUN_VERSION = 1
+RUN_VERSION = 2
+"""2: the env state carries named tick and calibration pytrees (TickState, SensorCalibration)
+and checkpoints a policy item; a version-1 run can be neither resumed nor exported (its
+bundles, once written, still load)."""
 
 _TRAINERS: dict[str, train.Trainer] = {}
 
@@ -74,8 +81,7 @@ def get_trainer(cfg: train.TrainConfig, pol, reference) -> train.Trainer:
     Configs that differ only in the seed, where the skill policy came from, or in the
     Python-loop settings (evaluation/checkpoint cadence) share one compiled program.
     """
-    neutral = dataclasses.replace(cfg, seed=0, skill_path=None, demos=None, eval_every=1, checkpoint_every=1,
-                                  keep_checkpoints=1, total_steps=1, success_target=0.0)
+    neutral = cfg.program_config()
     key = json.dumps(configs.to_dict(neutral), sort_keys=True) + _skill_digest(pol) + str(
         None if reference is None else hashlib.sha256(np.asarray(reference).tobytes()).hexdigest())
     if key not in _TRAINERS:
@@ -90,7 +96,8 @@ def _manager(run_dir: pathlib.Path, keep: int):
     import orbax.checkpoint as ocp
 
     opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
-    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=opts, item_names=("state", "meta"))
+    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=opts,
+                                 item_names=("state", "meta", "policy"))
 
 
 LAYOUT = "tree_paths"
@@ -151,12 +158,18 @@ def _signature(tree) -> list:
     return [[list(x.shape), str(x.dtype)] for x in jax.tree_util.tree_leaves(tree)]
 
 
-def save_checkpoint(mngr, epoch: int, ts, meta: dict) -> None:
+def save_checkpoint(mngr, epoch: int, ts, meta: dict, policy: Policy | None = None, lead: float = 1.0) -> None:
+    """One checkpoint: the whole train state (item ``state``), the JSON ``meta`` and, as its own
+    item, the seeds' policies (``policy``: normaliser + actor, leading seed axis), which
+    ``export`` copies into a bundle without building a trainer."""
     import orbax.checkpoint as ocp
 
     meta = {**meta, "signature": _signature(ts), "layout": LAYOUT}
-    state = _nest(leaf_names(ts), jax.tree_util.tree_leaves(ts))
-    mngr.save(epoch, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)))
+    items = {"state": ocp.args.StandardSave(_nest(leaf_names(ts), jax.tree_util.tree_leaves(ts)))}
+    if policy is not None:
+        meta["policy"] = {**policy.meta(), "lead": float(lead), "env_steps": np.asarray(ts.env_steps).tolist()}
+        items["policy"] = ocp.args.StandardSave(jax.tree.map(np.asarray, policy.arrays()))
+    mngr.save(epoch, args=ocp.args.Composite(meta=ocp.args.JsonSave(meta), **items))
     mngr.wait_until_finished()
 
 
@@ -188,19 +201,27 @@ def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
     return ts, meta
 
 
+def seed_policies(cfg: train.TrainConfig, ts) -> Policy:
+    """The policies of a run's state, one per vmapped seed (leading axis)."""
+    return jax.vmap(lambda t: train.policy_of(cfg, t))(ts)
+
+
 def checkpoint_epochs(run_dir: pathlib.Path) -> list[int]:
     """The epochs with a checkpoint on disk (ascending), read without the run's config."""
     ck = pathlib.Path(run_dir) / "checkpoints"
     return sorted(int(p.name) for p in ck.iterdir() if p.name.isdigit()) if ck.is_dir() else []
 
 
-def checkpoint_metadata(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[int, dict[str, tuple]]:
-    """Name -> (shape, dtype) of every stored leaf of a checkpoint (default: the latest), read from
-    its metadata without loading the arrays or building the trainer."""
+def checkpoint_metadata(run_dir: pathlib.Path, epoch: int | None = None, item: str = "state") -> tuple[int, dict[str, tuple]]:
+    """Name -> (shape, dtype) of every stored leaf of a checkpoint's ``item`` (``state`` or
+    ``policy``; default epoch: the latest), read from its metadata without loading the arrays or
+    building the trainer."""
     import orbax.checkpoint as ocp
 
     epoch = _pick_epoch(run_dir, epoch)
-    path = (pathlib.Path(run_dir) / "checkpoints" / str(epoch) / "state").absolute()
+    path = (pathlib.Path(run_dir) / "checkpoints" / str(epoch) / item).absolute()
+    if not path.is_dir():
+        raise RunError(f"{run_dir} epoch {epoch} has no {item!r} item (written by an older version)")
     with _quiet_absl():  # the manager keeps its metadata one folder up; orbax warns that the item has none
         meta = ocp.StandardCheckpointer().metadata(path)
     tree = getattr(meta, "item_metadata", meta)
@@ -216,17 +237,18 @@ def checkpoint_metadata(run_dir: pathlib.Path, epoch: int | None = None) -> tupl
     return epoch, out
 
 
-def load_checkpoint_arrays(run_dir: pathlib.Path, epoch: int | None = None, prefix: str = "") -> tuple[int, dict]:
+def load_checkpoint_arrays(run_dir: pathlib.Path, epoch: int | None = None, prefix: str = "",
+                           item: str = "state") -> tuple[int, dict]:
     """Name -> numpy array of the stored leaves whose name starts with ``prefix`` (default: all), read
     without the run's config or trainer: e.g. ``prefix="sac.actor_params"`` for the actor's weights."""
     import orbax.checkpoint as ocp
 
-    epoch, shapes = checkpoint_metadata(run_dir, epoch)
+    epoch, shapes = checkpoint_metadata(run_dir, epoch, item)
     want = {n: v for n, v in shapes.items() if n.startswith(prefix)}
     if not want:
         raise RunError(f"no stored leaf of epoch {epoch} is named {prefix}...; names start with "
                        f"{sorted({n.split('.')[0] for n in shapes})}")
-    path = (pathlib.Path(run_dir) / "checkpoints" / str(epoch) / "state").absolute()
+    path = (pathlib.Path(run_dir) / "checkpoints" / str(epoch) / item).absolute()
     sharding = jax.sharding.SingleDeviceSharding(jax.devices("cpu")[0])
     target = _nest(list(want), [jax.ShapeDtypeStruct(s, d, sharding=sharding) for s, d in want.values()])
     args = ocp.args.PyTreeRestore(item=target, restore_args=ocp.checkpoint_utils.construct_restore_args(target),
@@ -247,6 +269,34 @@ def _quiet_absl():
         yield
     finally:
         log.setLevel(level)
+
+
+def checkpoint_meta(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[int, dict]:
+    """The JSON meta of a checkpoint (epoch, wall-clock, history, config, policy shapes), read
+    without the run's config or trainer."""
+    epoch = _pick_epoch(run_dir, epoch)
+    f = pathlib.Path(run_dir) / "checkpoints" / str(epoch) / "meta" / "metadata"
+    try:
+        return epoch, json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise RunError(f"{f}: cannot read the checkpoint's meta ({e})") from None
+
+
+def load_policies(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[int, Policy, dict]:
+    """The seeds' policies of a checkpoint (leading seed axis, numpy leaves) and their meta
+    (``lead``, ``env_steps`` per seed), from the checkpoint's ``policy`` item alone."""
+    epoch, meta = checkpoint_meta(run_dir, epoch)
+    if "policy" not in meta:
+        raise RunError(f"{run_dir} epoch {epoch} has no policy item (written by an older version)")
+    _, arrays = load_checkpoint_arrays(run_dir, epoch, item="policy")
+    tree: dict = {}
+    for name, x in arrays.items():
+        *head, last = name.split(".")
+        node = tree
+        for part in head:
+            node = node.setdefault(part, {})
+        node[last] = x
+    return epoch, Policy.from_arrays(tree, meta["policy"]), meta["policy"]
 
 
 def _pick_epoch(run_dir: pathlib.Path, epoch: int | None) -> int:
@@ -329,7 +379,7 @@ def plot_curves(path: pathlib.Path, history: list[dict], title: str) -> None:
 # ----------------------------------------------------------------------------- loop
 
 
-def _read_config(run_dir: pathlib.Path) -> tuple[train.TrainConfig, dict]:
+def read_config(run_dir: pathlib.Path) -> tuple[train.TrainConfig, dict]:
     f = run_dir / "config.json"
     if not f.exists():
         raise RunError(f"{run_dir} is not a training run (no config.json); start one with hybrid-assembly train --out "
@@ -338,7 +388,8 @@ def _read_config(run_dir: pathlib.Path) -> tuple[train.TrainConfig, dict]:
     if meta.get("format") != RUN_FORMAT:
         raise RunError(f"{f} is not a hybrid-assembly training run config")
     if meta.get("version") != RUN_VERSION:
-        raise RunError(f"{f} has run format version {meta.get('version')}; this code reads version {RUN_VERSION}")
+        raise RunError(f"{f} has run format version {meta.get('version')}; this code reads version {RUN_VERSION} "
+                       f"(the training state's layout changed; a bundle exported from it still loads)")
     return configs.from_dict(train.TrainConfig, meta["config"], str(f)), meta
 
 
@@ -375,7 +426,7 @@ def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs
     checkpoint does not match its config.
     """
     run_dir = pathlib.Path(run_dir)
-    cfg, _ = _read_config(run_dir)
+    cfg, _ = read_config(run_dir)
     if wandb is not None:
         loggers.require_wandb()
     return _run(cfg, run_dir, log, max_epochs, resume=True, wandb=wandb)
@@ -471,7 +522,8 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             out_of_time = max_wall_s is not None and wall >= max_wall_s
             if epoch % cfg.checkpoint_every == 0 or epoch == cfg.num_epochs or epoch == end or out_of_time:
                 save_checkpoint(mngr, epoch, ts, {"epoch": epoch, "wall_s": wall, "history": history,
-                                                  "first_target": first, "config": configs.to_dict(cfg)})
+                                                  "first_target": first, "config": configs.to_dict(cfg)},
+                                policy=seed_policies(cfg, ts), lead=trainer.env.lead)
                 write_csv(run_dir / "metrics.csv", history)
             if out_of_time:
                 log(f"stopping: wall-clock budget of {max_wall_s:.0f} s used (resume with --resume {run_dir})")

@@ -12,8 +12,9 @@ envs restart from a pool of fresh resets drawn at the start of the epoch, and
 loop outside only evaluates (deterministic policy, fixed start poses drawn from the paper's
 distribution), logs (a progress line, CSV, TensorBoard) and checkpoints (orbax).
 
-Transitions store raw observations; the running observation normaliser (:class:`RunningStats`,
-``normalize_obs``) is applied when acting and when sampling, with its current statistics.
+Transitions store raw observations; the policy (:class:`hybrid_assembly.learning.policy.Policy`: the
+running observation normaliser of ``normalize_obs`` + the actor, :func:`policy_of`) acts, and its
+normaliser is applied to sampled batches, with the current statistics.
 Terminal transitions (seated, force fail-safe, non-finite state) have ``discount = 0``; the
 500-step cut is a truncation (``discount = 1``).
 """
@@ -32,9 +33,17 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from hybrid_assembly import demos_io, envs, guidance, paths, replay, rollout, sac, skill
+from hybrid_assembly import envs, paths
 from hybrid_assembly.envs.l_insertion import env as env_lib
-from hybrid_assembly.replay import Transition
+from hybrid_assembly.imitation import demos_io, guidance, skill
+from hybrid_assembly.learning import replay, sac
+from hybrid_assembly.learning.policy import Policy, RunningStats
+from hybrid_assembly.learning.replay import Transition
+from hybrid_assembly.sim import rollout
+
+_LOOP = {"loop": True}
+"""Field metadata: a setting of the Python loop or of where inputs come from, not of the
+compiled training program (runs that differ only in such fields share one compile)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,9 +58,9 @@ class TrainConfig:
     """n: policy steps between HGCIL sub-goals."""
     skill: skill.SkillConfig = skill.SkillConfig(steps=5_000, eval_every=1_000)
     """Skill-policy training when no ``skill_path`` is given (its method follows the framework)."""
-    skill_path: str | None = None
+    skill_path: str | None = dataclasses.field(default=None, metadata=_LOOP)
     """A trained skill policy folder (``hybrid-assembly skill train``) instead of training one."""
-    demos: str | None = None
+    demos: str | None = dataclasses.field(default=None, metadata=_LOOP)
     """Demonstration folder (default: the packaged ``assets/demos``)."""
     sac: sac.SACConfig = sac.SACConfig(init_alpha=0.1, actor_init_scale=0.01, critic_layer_norm=True)
     """SAC hyperparameters. Ours differ from the SAC paper's defaults (``SACConfig()``) in three
@@ -64,9 +73,9 @@ class TrainConfig:
     """Envs per seed, in lockstep (sharded over the local devices)."""
     num_seeds: int = 1
     """Independent agents trained in one program (vmap); seed i uses ``seed + i``."""
-    seed: int = 0
+    seed: int = dataclasses.field(default=0, metadata=_LOOP)
     """First seed."""
-    total_steps: int = 12_000
+    total_steps: int = dataclasses.field(default=12_000, metadata=_LOOP)
     """Env steps per seed (the paper: 100K per model)."""
     steps_per_epoch: int = 25
     """Training steps (each: N env steps + updates) per jitted epoch."""
@@ -81,16 +90,16 @@ class TrainConfig:
     """Replay slots per seed."""
     normalize_obs: bool = True
     """Running mean/std normalisation of observations for actor and critics."""
-    eval_every: int = 10
+    eval_every: int = dataclasses.field(default=10, metadata=_LOOP)
     """Epochs between evaluations (and the last epoch always)."""
     eval_envs: int = 8
     """Evaluation episodes (deterministic policy, fixed start poses)."""
-    checkpoint_every: int = 10
+    checkpoint_every: int = dataclasses.field(default=10, metadata=_LOOP)
     """Epochs between checkpoints (and the last epoch always); with ``eval_every`` equal, every
     evaluated state is on disk for ``export`` to pick the best of."""
-    keep_checkpoints: int = 3
+    keep_checkpoints: int = dataclasses.field(default=3, metadata=_LOOP)
     """Checkpoints kept on disk (the newest)."""
-    success_target: float = 0.9
+    success_target: float = dataclasses.field(default=0.9, metadata=_LOOP)
     """Evaluation success rate whose first crossing is reported (wall-clock to target)."""
 
     def __post_init__(self):
@@ -109,6 +118,11 @@ class TrainConfig:
     def steps_per_epoch_env(self) -> int:
         """Env steps per seed per epoch."""
         return self.num_envs * self.steps_per_epoch
+
+    def program_config(self) -> TrainConfig:
+        """This config with every loop-only field (metadata ``loop``) at its default: what the
+        compiled program depends on (the trajectory level's content is keyed separately)."""
+        return dataclasses.replace(self, **{f.name: f.default for f in dataclasses.fields(self) if f.metadata.get("loop")})
 
     @property
     def num_epochs(self) -> int:
@@ -142,45 +156,6 @@ def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None) ->
     return configs.override(configs.override(TrainConfig(), PRESETS[preset]), overrides or {})
 
 
-# ----------------------------------------------------------------------------- normaliser
-
-
-@struct.dataclass
-class RunningStats:
-    """Running mean and variance of observations (Chan et al. parallel update)."""
-
-    count: jax.Array
-    mean: jax.Array
-    m2: jax.Array
-
-    @classmethod
-    def create(cls, size: int) -> RunningStats:
-        return cls(count=jnp.zeros((), jnp.float32), mean=jnp.zeros(size), m2=jnp.zeros(size))
-
-    def update(self, x: jax.Array) -> RunningStats:
-        """Merge a batch ``x [B, size]``."""
-        n = jnp.asarray(x.shape[0], jnp.float32)
-        b_mean = jnp.mean(x, 0)
-        b_m2 = jnp.sum((x - b_mean) ** 2, 0)
-        total = self.count + n
-        delta = b_mean - self.mean
-        mean = self.mean + delta * n / total
-        m2 = self.m2 + b_m2 + delta**2 * self.count * n / total
-        return RunningStats(count=total, mean=mean, m2=m2)
-
-    @property
-    def std(self) -> jax.Array:
-        var = jnp.where(self.count > 1, self.m2 / jnp.maximum(self.count - 1, 1), 1.0)
-        return jnp.sqrt(jnp.maximum(var, 1e-6))
-
-
-def normalize(stats: RunningStats | None, obs: jax.Array, clip: float = 10.0) -> jax.Array:
-    """``clip((obs - mean) / std)``; identity when ``stats`` is None."""
-    if stats is None:
-        return obs
-    return jnp.clip((obs - stats.mean) / stats.std, -clip, clip)
-
-
 # ----------------------------------------------------------------------------- state
 
 
@@ -207,6 +182,13 @@ class TrainState:
 EPISODE_KEYS = ("episodes", "return_sum", "successes", "force_violations")
 EVAL_KEYS = ("return", "success", "time_to_insert", "peak_force", "max_peak_force", "force_violation", "ik_fail",
              "jvel_limited", "episode_steps")
+
+
+def policy_of(cfg: TrainConfig, ts: TrainState) -> Policy:
+    """The policy of one seed's train state: its current observation statistics and actor
+    (``jax.vmap(lambda t: policy_of(cfg, t))`` for the seeds of a run's state)."""
+    return Policy(actor_params=ts.sac.actor_params, norm=ts.obs_stats.normalizer(), hidden=tuple(cfg.sac.hidden),
+                  action_size=ts.sac.action_size, normalize=cfg.normalize_obs)
 
 
 def eval_keys(seed, n: int) -> jax.Array:
@@ -253,7 +235,6 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
     scfg = cfg.sac
     v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
     ep_len = cfg.env.episode_length
-    stats_of = (lambda ts: ts.obs_stats) if cfg.normalize_obs else (lambda ts: None)
 
     def init_one(seed):
         key = jax.random.PRNGKey(seed)
@@ -272,11 +253,11 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
             eval_keys=eval_keys(seed, cfg.eval_envs),
         )
 
-    def update_fn(sac_state, buffer, stats, key):
+    def update_fn(sac_state, buffer, pol: Policy, key):
         def one(s, k):
             k1, k2 = jax.random.split(k)
             b = replay.sample(buffer, k1, scfg.batch_size)
-            b = b.replace(obs=normalize(stats, b.obs), next_obs=normalize(stats, b.next_obs))
+            b = b.replace(obs=pol.prepare(b.obs), next_obs=pol.prepare(b.next_obs))
             return sac.update(s, b, k2)
 
         return jax.lax.scan(one, sac_state, jax.random.split(key, cfg.updates_per_step))
@@ -284,12 +265,12 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
     def train_step(ts: TrainState, pool):
         key, k_act, k_rand, k_upd = jax.random.split(ts.key, 4)
         obs = ts.env_state.obs
-        a_pol = sac.select_action(ts.sac.actor_params, normalize(stats_of(ts), obs), k_act)
+        a_pol = policy_of(cfg, ts).act(obs, k_act, deterministic=False)
         a_rand = jax.random.uniform(k_rand, (n, act_size), minval=-1.0, maxval=1.0)
         action = jnp.where(cfg.random_warmup & (ts.env_steps < cfg.learning_starts), a_rand, a_pol)
         nxt = v_step(ts.env_state, action)
         m = nxt.metrics
-        terminal = (m["success"] > 0) | nxt.pipeline_state.stopped | (m["nan"] > 0)
+        terminal = (m["success"] > 0) | nxt.pipeline_state.tick.stopped | (m["nan"] > 0)
         tr = Transition(obs=obs, action=action, reward=nxt.reward, discount=1.0 - terminal.astype(jnp.float32),
                         next_obs=nxt.obs)
         buffer = replay.insert(ts.buffer, tr)
@@ -303,10 +284,10 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         env_steps = ts.env_steps + n
         ts = ts.replace(buffer=buffer, obs_stats=obs_stats, env_state=env_state, ep_return=jnp.where(done, 0.0, ep_ret),
                         key=key, env_steps=env_steps)
-        stats = stats_of(ts)
+        pol = policy_of(cfg, ts)
 
         def learn(s):
-            return update_fn(s, buffer, stats, k_upd)
+            return update_fn(s, buffer, pol, k_upd)
 
         def skip(s):
             shapes = jax.eval_shape(learn, s)[1]
@@ -331,10 +312,10 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         return ts.replace(epoch=ts.epoch + 1), out
 
     def evaluate_one(ts: TrainState):
-        params, stats = ts.sac.actor_params, stats_of(ts)
+        pol = policy_of(cfg, ts)
 
         def act(state):
-            return sac.select_action(params, normalize(stats, state.obs), jax.random.PRNGKey(0), deterministic=True)
+            return pol.act(state.obs)
 
         res = rollout.run_episodes(v_step, act, v_reset(ts.eval_keys), ep_len)
         return rollout.summarize(res, genv.dt)
@@ -381,7 +362,7 @@ def trajectory_level(cfg: TrainConfig, run_dir: pathlib.Path | None, log: Callab
     """The skill policy (trained, loaded, or reused from ``run_dir/skill``) and reference."""
     method = guidance.SKILL_METHOD.get(cfg.framework)
     train_demos, val_demos = load_demos(cfg)
-    reference = reference_trajectory(train_demos, cfg.env.policy_dt) if cfg.framework == "recorded" else None
+    reference = reference_trajectory(train_demos, cfg.env.policy_dt) if guidance.TABLE[cfg.framework].needs_reference else None
     if method is None:
         return None, reference
     saved = run_dir / "skill" if run_dir is not None else None

@@ -19,7 +19,6 @@ import dataclasses
 import hashlib
 import json
 import pathlib
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -27,9 +26,10 @@ import numpy as np
 from flax import serialization, struct
 
 from hybrid_assembly import configs
-from hybrid_assembly import skill as skill_lib
-from hybrid_assembly.sac import Actor
-from hybrid_assembly.skill import SkillConfig, SkillPolicy
+from hybrid_assembly.imitation import guidance
+from hybrid_assembly.imitation import skill as skill_lib
+from hybrid_assembly.imitation.skill import SkillConfig, SkillPolicy
+from hybrid_assembly.learning.policy import Policy
 
 FORMAT = "hybrid-assembly-bundle"
 VERSION = 2
@@ -43,9 +43,8 @@ class BundleError(ValueError):
 class Bundle:
     """A loaded policy: everything deployment needs, as pytrees plus static metadata."""
 
-    actor_params: Any
-    obs_mean: jax.Array
-    obs_std: jax.Array
+    policy: Policy
+    """Normaliser + actor: the object training acted with."""
     skill: SkillPolicy | None
     reference: jax.Array | None
     meta: dict = struct.field(pytree_node=False)
@@ -64,30 +63,22 @@ class Bundle:
     def subgoal_every(self) -> int:
         return int(self.meta["subgoal_every"])
 
-    def normalize(self, obs: jax.Array) -> jax.Array:
-        if not self.meta["normalize_obs"]:
-            return obs
-        return jnp.clip((obs - self.obs_mean) / self.obs_std, -10.0, 10.0)
-
     def act(self, obs: jax.Array) -> jax.Array:
-        """The deterministic SAC action ``tanh(mean)`` for (normalised inside) observation(s)."""
-        actor = Actor(hidden=tuple(self.meta["actor_hidden"]), action_size=int(self.meta["action_size"]))
-        mean, _ = actor.apply(self.actor_params, self.normalize(obs))
-        return jnp.tanh(mean)
+        """The deterministic SAC action ``tanh(mean)`` for raw observation(s)."""
+        return self.policy.act(obs)
 
 
 def _digest(b: bytes) -> str:
     return hashlib.sha256(b).hexdigest()
 
 
-def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, actor_params, actor_hidden,
-          action_size: int, obs_mean, obs_std, normalize_obs: bool, skill_policy: SkillPolicy | None,
-          reference: np.ndarray | None, provenance: dict, lead: float = 1.0,
+def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, policy: Policy,
+          skill_policy: SkillPolicy | None, reference: np.ndarray | None, provenance: dict, lead: float = 1.0,
           model_sha256: str | None = None) -> pathlib.Path:
-    """Write a bundle folder (see module doc); returns it."""
+    """Write a bundle folder (see module doc) for one (unbatched) ``policy``; returns it."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    blob_tree = {"actor": jax.device_get(actor_params), "obs_mean": np.asarray(obs_mean), "obs_std": np.asarray(obs_std)}
+    blob_tree = jax.tree.map(np.asarray, jax.device_get(policy.arrays()))
     if skill_policy is not None:
         blob_tree["skill"] = skill_lib.to_tree(skill_policy)
     blob = serialization.to_bytes(blob_tree)
@@ -96,8 +87,8 @@ def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, 
         "env": configs.to_dict(env_config), "action_space": env_config.action_space,
         "policy_dt": env_config.policy_dt, "control_dt": env_config.control_dt,
         "framework": framework, "subgoal_every": int(subgoal_every), "lead": float(lead), "model_sha256": model_sha256,
-        "actor_hidden": list(actor_hidden), "action_size": int(action_size), "obs_size": int(np.shape(obs_mean)[0]),
-        "normalize_obs": bool(normalize_obs),
+        "actor_hidden": list(policy.hidden), "action_size": int(policy.action_size), "obs_size": policy.obs_size,
+        "normalize_obs": bool(policy.normalize),
         "skill": None if skill_policy is None else dataclasses.asdict(skill_policy.config),
         "reference": None if reference is None else np.asarray(reference).tolist(),
         "policy_sha256": _digest(blob), "provenance": provenance,
@@ -143,10 +134,10 @@ def load(path: pathlib.Path) -> Bundle:
     blob = blob_file.read_bytes()
     if _digest(blob) != meta["policy_sha256"]:
         raise BundleError(f"{blob_file}: SHA-256 does not match bundle.json (corrupt or replaced file)")
-    a, o = int(meta["action_size"]), int(meta["obs_size"])
-    actor = Actor(hidden=tuple(meta["actor_hidden"]), action_size=a)
-    template: dict = {"actor": actor.init(jax.random.PRNGKey(0), jnp.zeros(o)), "obs_mean": np.zeros(o, np.float32),
-                      "obs_std": np.ones(o, np.float32)}
+    pmeta = {"hidden": meta["actor_hidden"], "action_size": meta["action_size"], "normalize": meta["normalize_obs"]}
+    shapes = Policy.init(jax.random.PRNGKey(0), int(meta["obs_size"]), int(meta["action_size"]),
+                         tuple(meta["actor_hidden"]), bool(meta["normalize_obs"]))
+    template: dict = jax.tree.map(np.asarray, shapes.template())
     scfg = None
     if meta.get("skill") is not None:
         try:
@@ -168,8 +159,8 @@ def load(path: pathlib.Path) -> Bundle:
         s = tree["skill"]
         pol = skill_lib.from_tree(s, scfg)
     ref = None if meta.get("reference") is None else jnp.asarray(meta["reference"], jnp.float32)
-    b = Bundle(actor_params=tree["actor"], obs_mean=jnp.asarray(tree["obs_mean"]), obs_std=jnp.asarray(tree["obs_std"]),
-               skill=pol, reference=ref, meta=meta)
+    policy = Policy.from_arrays(jax.tree.map(jnp.asarray, {k: tree[k] for k in ("actor", "obs_mean", "obs_std")}), pmeta)
+    b = Bundle(policy=policy, skill=pol, reference=ref, meta=meta)
     try:
         b.env_config  # noqa: B018  (validates the env config now, not at first use)
     except (TypeError, ValueError) as e:
@@ -188,18 +179,18 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     (``train.eval_keys``), so the bundle's ``deploy eval`` starts (other keys) give an
     unbiased figure for the chosen policy.
     """
-    from hybrid_assembly import deploy, runs, train
+    from hybrid_assembly.envs.l_insertion import scene as scene_lib
+    from hybrid_assembly.learning import runs, train
 
     run_dir = pathlib.Path(run_dir)
-    cfg, run_meta = runs._read_config(run_dir)
-    mngr = runs._manager(run_dir, cfg.keep_checkpoints)
-    on_disk = sorted(mngr.all_steps())
+    cfg, run_meta = runs.read_config(run_dir)
+    on_disk = runs.checkpoint_epochs(run_dir)
     if not on_disk:
         raise BundleError(f"{run_dir} has no checkpoint to export yet")
     seeds = [cfg.seed + i for i in range(cfg.num_seeds)]
     if seed is not None and seed not in seeds:
         raise BundleError(f"seed {seed} is not in this run (seeds {seeds})")
-    history = runs.read_meta(mngr, on_disk[-1]).get("history", [])
+    history = runs.checkpoint_meta(run_dir, on_disk[-1])[1].get("history", [])
     evals = [r for r in history if not np.isnan(r["eval_success"]) and r["epoch"] in on_disk
              and (seed is None or r["seed"] == seed)]
     score = lambda r: (r["eval_success"], r["eval_return"], r["epoch"])
@@ -217,21 +208,32 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     evals = [r for r in evals if r["epoch"] == epoch]
     if seed is None:
         seed = int(max(evals, key=score)["seed"]) if evals else seeds[0]
-    latest = epoch
-    pol, reference = train.trajectory_level(cfg, run_dir, log)
-    trainer = runs.get_trainer(cfg, pol, reference)
-    ts, meta = runs.restore_checkpoint(mngr, latest, trainer)
     i = seeds.index(seed)
-    pick = lambda x: jax.device_get(x)[i]
+    # The trajectory level as the run used it: its saved skill, or the recorded reference.
+    method = guidance.SKILL_METHOD.get(cfg.framework)
+    skill_dir = run_dir / "skill"
+    if method is not None and not (skill_dir / "skill.msgpack").exists():
+        raise BundleError(f"{run_dir} has no skill/ folder, which its {cfg.framework} policy needs")
+    pol = skill_lib.load(skill_dir) if method is not None else None
+    reference = (train.reference_trajectory(train.load_demos(cfg)[0], cfg.env.policy_dt)
+                 if guidance.TABLE[cfg.framework].needs_reference else None)
+    try:  # the checkpoint's own policy item: a copy, no trainer
+        _, policies, pmeta = runs.load_policies(run_dir, epoch)
+        policy = jax.tree.map(lambda x: x[i], policies)
+        lead, env_steps = float(pmeta["lead"]), int(pmeta["env_steps"][i])
+    except runs.RunError:  # a checkpoint of an older version: restore the whole state
+        log(f"{run_dir} epoch {epoch} predates the policy item: restoring the whole training state to read it")
+        trainer = runs.get_trainer(cfg, pol, reference)
+        ts, _ = runs.restore_checkpoint(runs._manager(run_dir, cfg.keep_checkpoints), epoch, trainer)
+        policy = jax.tree.map(lambda x: jax.device_get(x)[i], runs.seed_policies(cfg, ts))
+        lead, env_steps = trainer.env.lead, int(jax.device_get(ts.env_steps)[i])
+    latest = epoch
     ev = next((r for r in evals if r["seed"] == seed), None)
     out = pathlib.Path(out) if out else run_dir / "bundle"
-    write(out, env_config=cfg.env, framework=cfg.framework, subgoal_every=cfg.subgoal_every,
-          actor_params=jax.tree.map(pick, ts.sac.actor_params), actor_hidden=cfg.sac.hidden,
-          action_size=ts.sac.action_size, obs_mean=pick(ts.obs_stats.mean),
-          obs_std=pick(jax.vmap(lambda s: s.std)(ts.obs_stats)), normalize_obs=cfg.normalize_obs, skill_policy=pol,
-          reference=reference, lead=trainer.env.lead, model_sha256=deploy.model_digest(cfg.env.scene),
+    write(out, env_config=cfg.env, framework=cfg.framework, subgoal_every=cfg.subgoal_every, policy=policy,
+          skill_policy=pol, reference=reference, lead=lead, model_sha256=scene_lib.model_digest(cfg.env.scene),
           provenance={"run_dir": str(run_dir), "epoch": int(latest), "seed": seed,
-                      "env_steps": int(pick(ts.env_steps)), "train_command": run_meta.get("command", {}),
+                      "env_steps": env_steps, "train_command": run_meta.get("command", {}),
                       "train_config": configs.to_dict(cfg), "environment": run_meta.get("environment", {}),
                       "last_eval": ev})
     log(f"exported seed {seed} of {run_dir} (epoch {latest}) to {out}")

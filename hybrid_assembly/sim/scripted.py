@@ -16,13 +16,15 @@ Both are rolled out with the env's own controller and fixed gains, the whole epi
 from __future__ import annotations
 
 import dataclasses
+import weakref
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly import action_spaces
 from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.robot import action_spaces
+from hybrid_assembly.sim import rollout as rollout_lib
 
 MM = 1e-3
 
@@ -106,37 +108,35 @@ class ScriptedResult:
         return int(idx[0]) if idx.size else len(self.done) - 1
 
 
+_ROLLOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def make_rollout(env: env_lib.LInsertion):
     """A jitted ``rollout(state, targets, action) -> (final_state, log)`` tracking ``targets``.
 
     ``action`` is held for the whole rollout. ``log`` holds per-step arrays: target, pose,
     wrench, reward, done and the env metrics. Once an episode is done the state is frozen (no
-    auto-reset), so the log shows where it ended. The jitted function is cached on the env,
-    so repeated rollouts of the same length compile once.
+    auto-reset), so the log shows where it ended (:func:`hybrid_assembly.sim.rollout.rollout`).
+    One jitted function per env, so repeated rollouts of the same length compile once.
     """
-    cached = getattr(env, "_scripted_rollout", None)
-    if cached is not None:
-        return cached
+    if env in _ROLLOUTS:
+        return _ROLLOUTS[env]
 
-    def step(carry, target):
-        state, action = carry
-        state = env_lib.set_target(state, target)
-        nxt = env.step(state, action)
-        frozen = state.done > 0
-        nxt = jax.tree.map(lambda a, b: jnp.where(frozen, a, b), state, nxt)
-        meas = env_lib.measure_state(env, nxt)
-        d = nxt.pipeline_state.data
-        log = {"target": target, "pose": meas.p, "wrench": meas.wrench, "reward": nxt.reward, "done": nxt.done,
-               "qpos": d.qpos, "qvel": d.qvel, "ctrl": d.ctrl, **nxt.metrics}
-        return (nxt, action), log
+    def run_targets(state, targets, action):
+        def step(s, i):
+            return env.step(env_lib.set_target(s, targets[i]), action)
 
-    def rollout(state, targets, action):
-        (state, _), log = jax.lax.scan(step, (state, action), targets)
-        return state, log
+        def record(nxt, done, i):
+            meas = env_lib.measure_state(env, nxt)
+            d = nxt.pipeline_state.data
+            return {"target": targets[i], "pose": meas.p, "wrench": meas.wrench, "reward": nxt.reward,
+                    "done": nxt.done, "qpos": d.qpos, "qvel": d.qvel, "ctrl": d.ctrl, **nxt.metrics}
 
-    fn = jax.jit(rollout)
-    env._scripted_rollout = fn
-    return fn
+        stats, log = rollout_lib.rollout(step, state, targets.shape[0], record=record)
+        return stats.final_state, log
+
+    _ROLLOUTS[env] = jax.jit(run_targets)
+    return _ROLLOUTS[env]
 
 
 def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: float = 1.0,

@@ -2,7 +2,7 @@
 Brax's ``sac.train`` or ``ppo.train``.
 
 >>> from brax.training.agents.sac import train as sac
->>> from hybrid_assembly import brax_training
+>>> from hybrid_assembly.learning import brax_training
 >>> sac.train(environment=envs.load("l_insertion"), wrap_env_fn=brax_training.wrap, ...)
 
 Two things differ from ``brax.envs.wrappers.training.wrap``:
@@ -27,7 +27,7 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers import training as brax_wrappers
 
-from hybrid_assembly import rollout
+from hybrid_assembly.sim import rollout
 
 TERMINAL_METRICS = ("success", "force_violation", "nan")
 """Metrics whose being set makes an episode end terminal (no bootstrap)."""

@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_assembly import configs, runs, train
+from hybrid_assembly import configs
+from hybrid_assembly.learning import runs, train
 
 
 @dataclasses.dataclass(frozen=True)

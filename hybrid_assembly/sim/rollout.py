@@ -1,0 +1,153 @@
+"""Roll episodes out to their end: the one loop that evaluation, the policy-free baselines, the
+experiments, skill evaluation, the scripted rollouts and ``deploy eval`` share.
+
+:func:`rollout` steps one env state or a batch in lockstep until every episode is done
+(seated, fail-safe, non-finite, or a caller's own criterion) or ``max_steps`` have passed:
+a ``lax.while_loop`` that exits early, or with ``record`` a ``lax.scan`` that logs every
+step. Finished episodes are frozen, so each one's statistics stop where it ended.
+:func:`run_episodes` is its batched form with an action function. Pure ``jnp``: it can be
+jitted and vmapped (over seeds, over action sets).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Per-episode results, leading axis = episode."""
+
+    ret: jax.Array
+    """Undiscounted return."""
+    success: jax.Array
+    """Seated within tolerance (bool)."""
+    force_violation: jax.Array
+    """Ended by the force fail-safe (bool)."""
+    steps: jax.Array
+    """Policy steps until the episode ended."""
+    peak_force: jax.Array
+    """Largest contact force of any tick [N]."""
+    ik_fail: jax.Array
+    """Ticks whose IK solution the fail-safe refused."""
+    jvel_limited: jax.Array
+    """Ticks whose joint step the fail-safe slowed down."""
+    final_state: object
+    """The batched env state where each episode ended."""
+
+
+def where_done(done: jax.Array, a, b):
+    """``a`` where ``done`` (per leading-axis entry), else ``b``, for whole state pytrees."""
+    return jax.tree.map(lambda x, y: jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y), a, b)
+
+
+@struct.dataclass
+class _Acc:
+    """Running per-episode totals of :func:`rollout` (leading axes = the batch)."""
+
+    done: jax.Array
+    ret: jax.Array
+    success: jax.Array
+    force_violation: jax.Array
+    steps: jax.Array
+    peak_force: jax.Array
+    ik_fail: jax.Array
+    jvel_limited: jax.Array
+
+    @classmethod
+    def zero(cls, shape) -> _Acc:
+        f, b = jnp.zeros(shape), jnp.zeros(shape, bool)
+        return cls(done=b, ret=f, success=b, force_violation=b, steps=f, peak_force=f, ik_fail=f, jvel_limited=f)
+
+    def add(self, nxt, live) -> _Acc:
+        m = nxt.metrics
+        return _Acc(done=self.done, ret=self.ret + jnp.where(live, nxt.reward, 0.0),
+                    success=self.success | (live & (m["success"] > 0)),
+                    force_violation=self.force_violation | (live & (m["force_violation"] > 0)),
+                    steps=self.steps + live, peak_force=jnp.maximum(self.peak_force, jnp.where(live, m["peak_force"], 0.0)),
+                    ik_fail=self.ik_fail + jnp.where(live, m["ik_fail"], 0.0),
+                    jvel_limited=self.jvel_limited + jnp.where(live, m["jvel_limited"], 0.0))
+
+
+def rollout(step: Callable, state, max_steps: int, done_fn: Callable | None = None,
+            record: Callable | None = None) -> tuple[EpisodeStats, Any]:
+    """Step ``state`` (one env's or a batch's Brax ``State``) until every episode is done.
+
+    The one "roll out until done" loop of the package: training's evaluation, the policy-free
+    baselines, skill evaluation (:mod:`hybrid_assembly.imitation.hierarchy`), the scripted rollouts
+    (:mod:`hybrid_assembly.sim.scripted`) and the MJX side of ``deploy eval`` run it.
+
+    Args:
+      step: ``step(state, i) -> next_state`` for policy step ``i`` (the env's, or a vmapped
+        one's, step with the caller's action and target choice).
+      state: the start state(s).
+      max_steps: largest number of policy steps.
+      done_fn: ``done_fn(next_state) -> bool`` per episode (default ``next_state.done > 0``);
+        e.g. the skill evaluation also ends a trial at score C > 0.9.
+      record: ``record(next_state, done, i) -> pytree`` logged at every step (``done``: ended at
+        or before this step). Without it the loop is a ``lax.while_loop`` that stops once all
+        episodes are done; with it, a ``lax.scan`` of ``max_steps`` returning the stacked
+        log ``[max_steps, ...]``.
+
+    Finished episodes are frozen (no auto-reset), so each one's statistics and log stop where
+    it ended. Returns ``(EpisodeStats, log or None)``.
+    """
+    done_fn = done_fn or (lambda s: s.done > 0)
+
+    def advance(carry, i):
+        state, acc = carry
+        nxt = where_done(acc.done, state, step(state, i))
+        acc = acc.add(nxt, ~acc.done)
+        acc = acc.replace(done=acc.done | done_fn(nxt))
+        return nxt, acc
+
+    init = (state, _Acc.zero(state.done.shape))
+    if record is None:
+        def cond(c):
+            return (c[2] < max_steps) & ~jnp.all(c[1].done)
+
+        def body(c):
+            nxt, acc = advance((c[0], c[1]), c[2])
+            return nxt, acc, c[2] + 1
+
+        final, acc, _ = jax.lax.while_loop(cond, body, (*init, jnp.zeros((), jnp.int32)))
+        log = None
+    else:
+        def scan_body(carry, i):
+            nxt, acc = advance(carry, i)
+            return (nxt, acc), record(nxt, acc.done, i)
+
+        (final, acc), log = jax.lax.scan(scan_body, init, jnp.arange(max_steps))
+    stats = EpisodeStats(ret=acc.ret, success=acc.success, force_violation=acc.force_violation, steps=acc.steps,
+                         peak_force=acc.peak_force, ik_fail=acc.ik_fail, jvel_limited=acc.jvel_limited,
+                         final_state=final)
+    return stats, log
+
+
+def run_episodes(v_step: Callable, act: Callable, state, max_steps: int) -> EpisodeStats:
+    """:func:`rollout` of a batch with an action function: ``v_step(state, act(state))``.
+
+    Args:
+      v_step: the env's step, vmapped over the batch.
+      act: ``act(state) -> actions [B, A]`` (a policy on ``state.obs``, a constant, ...).
+      state: batched Brax ``State`` (from the env's vmapped reset).
+      max_steps: Largest number of policy steps.
+    """
+    return rollout(lambda s, i: v_step(s, act(s)), state, max_steps)[0]
+
+
+def summarize(stats: EpisodeStats, policy_dt: float) -> dict[str, jax.Array]:
+    """Batch means: return, success rate, time to insert (seated episodes) [s], peak force
+    (mean and max), fail-safe rates and counts, episode length."""
+    succ, peak = stats.success, stats.peak_force
+    t_ins = jnp.sum(jnp.where(succ, stats.steps, 0.0)) / jnp.maximum(jnp.sum(succ), 1) * policy_dt
+    return {"return": jnp.mean(stats.ret), "success": jnp.mean(succ),
+            "time_to_insert": jnp.where(jnp.any(succ), t_ins, jnp.nan), "peak_force": jnp.mean(peak),
+            "max_peak_force": jnp.max(peak), "force_violation": jnp.mean(stats.force_violation),
+            "ik_fail": jnp.mean(stats.ik_fail), "jvel_limited": jnp.mean(stats.jvel_limited),
+            "episode_steps": jnp.mean(stats.steps)}

@@ -1,0 +1,100 @@
+"""The package's layering, read from the source (no imports run): every module imports only
+from its own layer or the layers below, and the import graph has no cycles.
+
+    0 infrastructure   hybrid_assembly/{__init__, paths, _xla, compat, configs}.py
+    1 robot            hybrid_assembly/robot/   arm, controller, fail-safe, action spaces, reward
+    2 task             envs/                    the MJX envs (installed as hybrid_assembly.envs)
+    3 sim              hybrid_assembly/sim/     rollout, scripted paths, env tools, steps/s bench
+    4 imitation        hybrid_assembly/imitation/  demos, relabeling, skill, hierarchy, guidance
+    5 learning         hybrid_assembly/learning/   SAC, policy, trainer, runs, sweeps, loggers
+    6 deployment       hybrid_assembly/deployment/ bundles, the CPU deployment wrapper
+    7 applications     hybrid_assembly/cli.py, experiments/
+"""
+
+import ast
+import pathlib
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RANK = {"robot": 1, "envs": 2, "sim": 3, "imitation": 4, "learning": 5, "deployment": 6, "experiments": 7}
+INFRA = {"paths", "_xla", "compat", "configs", "__init__"}
+
+
+def _module_name(path: pathlib.Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[0] in ("envs", "experiments"):
+        parts = ["hybrid_assembly"] + parts
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _rank(module: str) -> int:
+    parts = module.split(".")
+    if parts[0] != "hybrid_assembly":
+        raise ValueError(module)
+    if len(parts) == 1 or parts[1] in INFRA:
+        return 0
+    if parts[1] == "cli":
+        return 7
+    if parts[1] not in RANK:
+        raise AssertionError(f"{module} sits in no layer (a flat module outside the layer folders?)")
+    return RANK[parts[1]]
+
+
+def _sources():
+    for folder in ("hybrid_assembly", "envs", "experiments"):
+        for p in sorted((ROOT / folder).rglob("*.py")):
+            if "__pycache__" not in p.parts:
+                yield p
+
+
+def _imports(path: pathlib.Path, known: set[str]) -> set[str]:
+    """The package modules a file imports anywhere in it (lazy imports inside functions too)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("hybrid_assembly")}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("hybrid_assembly"):
+            for a in node.names:  # `from pkg import module` imports the module; else the package itself
+                full = f"{node.module}.{a.name}"
+                out.add(full if full in known else node.module)
+    return out
+
+
+def _graph():
+    mods = {_module_name(p): p for p in _sources()}
+    return {m: {i for i in _imports(p, set(mods)) if i != m} for m, p in mods.items()}
+
+
+def test_every_module_imports_only_its_layer_or_below():
+    graph = _graph()
+    assert len(graph) > 30
+    bad = [f"{m} (layer {_rank(m)}) imports {i} (layer {_rank(i)})" for m, deps in graph.items() for i in deps
+           if _rank(i) > _rank(m)]
+    assert not bad, "\n".join(bad)
+    # Bundles are below the deployment wrapper that loads them (they imported each other once).
+    assert "hybrid_assembly.deployment.deploy" not in graph["hybrid_assembly.deployment.bundle"]
+
+
+def test_the_import_graph_has_no_cycles():
+    graph = _graph()
+    # A package's __init__ importing its own submodules is how packages re-export; not a cycle.
+    deps = {m: {i for i in d if not m.startswith(i + ".") and i in graph} for m, d in graph.items()}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for i in sorted(deps[m]):
+            if state.get(i) == 1:
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(i):] + [i]))
+            if i not in state:
+                visit(i)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(deps):
+        if m not in state:
+            visit(m)
