@@ -38,4 +38,6 @@ if (_os.path.isfile(_os.path.join(_src, "pyproject.toml")) and _os.path.isdir(_o
         and not _os.path.isdir(_os.path.join(_os.path.dirname(_os.path.abspath(__file__)), "envs"))):
     __path__.append(_src)  # noqa: F821  (the package's own search path)
 
+enable_compilation_cache = _xla.enable_compilation_cache  # JAX's persistent cache (the CLI turns it on)
+
 __version__ = "0.1.0"

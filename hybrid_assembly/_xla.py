@@ -32,3 +32,37 @@ def apply() -> None:
         if name not in flags:
             flags = (flags + " " + f).strip()
     os.environ["XLA_FLAGS"] = flags
+
+
+def cache_dir() -> str | None:
+    """Where :func:`enable_compilation_cache` keeps compiled programs: ``$JAX_COMPILATION_CACHE_DIR``
+    if set, else ``$HYBRID_ASSEMBLY_CACHE_DIR``, else ``$XDG_CACHE_HOME/hybrid-assembly/xla``
+    (``~/.cache/...``); None when ``HYBRID_ASSEMBLY_COMPILATION_CACHE=0``."""
+    if os.environ.get("HYBRID_ASSEMBLY_COMPILATION_CACHE", "1") == "0":
+        return None
+    for var in ("JAX_COMPILATION_CACHE_DIR", "HYBRID_ASSEMBLY_CACHE_DIR"):
+        if os.environ.get(var):
+            return os.environ[var]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "hybrid-assembly", "xla")
+
+
+def enable_compilation_cache(path: str | None = None) -> str | None:
+    """Turn on JAX's persistent compilation cache (every CLI command does, before it compiles).
+
+    The env step and the training epoch take about a minute to compile on the CPU (about two on
+    an H100); with the cache a second run of the same program (same shapes and settings: a
+    resume, another seed, the next sweep point, the same command again) loads them from disk
+    in seconds. Programs compiling in under a second are not stored. Returns the folder, or
+    None where disabled (``HYBRID_ASSEMBLY_COMPILATION_CACHE=0``).
+    """
+    path = path or cache_dir()
+    if path is None:
+        return None
+    import jax
+
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    return path

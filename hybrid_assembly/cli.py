@@ -785,6 +785,7 @@ def _usage() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    _xla.enable_compilation_cache()  # a second run of the same program loads it from disk
     key = next((k for k in (tuple(argv[:2]), tuple(argv[:1])) if k in COMMANDS), None)
     if key is None:
         asked_help = not argv or argv[0] in ("-h", "--help")

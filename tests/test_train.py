@@ -104,10 +104,14 @@ def test_run_outputs(full_run):
     d = run_dir / "full"
     assert res.finished and res.epochs_done == 3
     rows = (d / "metrics.csv").read_text().splitlines()
-    assert rows[0].startswith("epoch,seed,env_steps") and len(rows) == 4
-    assert [r["env_steps"] for r in res.history] == [16, 32, 48]
+    assert rows[0].startswith("epoch,seed,env_steps") and len(rows) == 5
+    # Epoch 0: the initial policy, evaluated before any learning.
+    assert [r["env_steps"] for r in res.history] == [0, 16, 32, 48]
+    assert res.history[0]["epoch"] == 0 and res.history[0]["eval_success"] == res.history[0]["eval_success"]
     # Learning starts at 16 env steps (the 4th training step): 2 updates, then 8 per epoch.
-    assert [r["grad_steps"] for r in res.history] == [2, 10, 18]
+    assert [r["grad_steps"] for r in res.history] == [0, 2, 10, 18]
+    # Every evaluated epoch left a policy snapshot for export to choose from.
+    assert runs.snapshot_epochs(d) == [0, 1, 2, 3]
     final = json.loads((d / "final.json").read_text())
     assert set(final["final_eval"]) == set(train.EVAL_KEYS)
     assert 0.0 <= final["final_success_mean"] <= 1.0
@@ -219,12 +223,15 @@ def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path, monkeypat
     assert all((run_dir / "full" / "checkpoints" / str(e) / "policy").is_dir() for e in (1, 2, 3))
     # The default picks the best evaluated checkpoint on disk (success, then return).
     history = res.history
-    on_disk = {int(p.name) for p in (run_dir / "full" / "checkpoints").iterdir() if p.name.isdigit()}
-    evals = [r for r in history if r["epoch"] in on_disk and r["eval_success"] == r["eval_success"]]
+    evals = [r for r in history if r["eval_success"] == r["eval_success"]]
+    assert [r["epoch"] for r in evals] == [0, 1, 2, 3]  # the initial policy is a candidate too
     best = max(evals, key=lambda r: (r["eval_success"], r["eval_return"], r["epoch"]))
     b_best = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "best", log=lambda s: None))
     assert b_best.meta["provenance"]["epoch"] == best["epoch"]
-    with pytest.raises(bundle.BundleError, match="no checkpoint of epoch 99"):
+    # The initial policy's snapshot exports and acts as the untrained actor of the state.
+    b0 = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "e0", log=lambda s: None, epoch=0))
+    assert b0.meta["provenance"]["epoch"] == 0 and b0.meta["provenance"]["env_steps"] == 0
+    with pytest.raises(bundle.BundleError, match="no checkpoint or policy snapshot of epoch 99"):
         bundle.export_run(run_dir / "full", tmp_path / "x", log=lambda s: None, epoch=99)
     # The last checkpoint is the trained state: the bundle's actor is the trainer's.
     out = bundle.export_run(run_dir / "full", tmp_path / "bundle", log=lambda s: None, epoch="last")
@@ -242,6 +249,7 @@ def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path, monkeypat
     np.testing.assert_allclose(train.policy_of(tiny_config(), jax.tree.map(lambda x: x[0], ts)).act(obs), b.act(obs),
                                atol=1e-6)
     assert b.meta["provenance"]["env_steps"] == 48 and b.meta["lead"] == 1.0
+    assert not np.allclose(b0.act(obs), b.act(obs))  # epoch 0 is the untrained actor
     p = jnp.array([-0.01, 0, 0.03, 0, 0.1, 0])
     np.testing.assert_allclose(b.skill(p, jnp.zeros(6)), skill.load(run_dir / "full" / "skill")(p, jnp.zeros(6)), atol=1e-6)
     # Corrupt, partial and foreign bundles fail clearly.

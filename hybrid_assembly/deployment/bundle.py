@@ -170,11 +170,11 @@ def load(path: pathlib.Path) -> Bundle:
 
 def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int | None = None,
                log=print, epoch: int | str = "best") -> pathlib.Path:
-    """Export one seed of one checkpoint of a training run as a bundle (default ``RUN_DIR/bundle``).
+    """Export one seed of one evaluated policy of a training run as a bundle (default ``RUN_DIR/bundle``).
 
-    ``epoch``: ``"best"`` (default) the checkpoint on disk with the best evaluation (success,
-    then return) among the evaluated epochs; ``"last"`` the latest checkpoint; or an epoch
-    number. ``seed`` picks one of the run's vmapped seeds; by default the one with the best
+    ``epoch``: ``"best"`` (default) the evaluated epoch with the best evaluation (success, then
+    return), the initial policy (epoch 0) included; ``"last"`` the latest checkpoint; or an
+    epoch number (a policy snapshot or a checkpoint). ``seed`` picks one of the run's vmapped seeds; by default the one with the best
     evaluation at that epoch. The evaluation starts used for this choice are the trainer's
     (``train.eval_keys``), so the bundle's ``deploy eval`` starts (other keys) give an
     unbiased figure for the chosen policy.
@@ -184,13 +184,16 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
 
     run_dir = pathlib.Path(run_dir)
     cfg, run_meta = runs.read_config(run_dir)
-    on_disk = runs.checkpoint_epochs(run_dir)
-    if not on_disk:
+    ckpts = runs.checkpoint_epochs(run_dir)
+    if not ckpts:
         raise BundleError(f"{run_dir} has no checkpoint to export yet")
+    # Every evaluated epoch left a policy snapshot (the initial policy's epoch 0 included); the
+    # full checkpoints on disk hold their policies too.
+    on_disk = sorted(set(ckpts) | set(runs.snapshot_epochs(run_dir)))
     seeds = [cfg.seed + i for i in range(cfg.num_seeds)]
     if seed is not None and seed not in seeds:
         raise BundleError(f"seed {seed} is not in this run (seeds {seeds})")
-    history = runs.checkpoint_meta(run_dir, on_disk[-1])[1].get("history", [])
+    history = runs.checkpoint_meta(run_dir, ckpts[-1])[1].get("history", [])
     evals = [r for r in history if not np.isnan(r["eval_success"]) and r["epoch"] in on_disk
              and (seed is None or r["seed"] == seed)]
     score = lambda r: (r["eval_success"], r["eval_return"], r["epoch"])
@@ -198,11 +201,11 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
         best = max(evals, key=score) if evals else None
         epoch = int(best["epoch"]) if best else on_disk[-1]
     elif epoch == "last":
-        epoch = on_disk[-1]
+        epoch = ckpts[-1]
     elif isinstance(epoch, int) or (isinstance(epoch, str) and epoch.isdigit()):
         epoch = int(epoch)
         if epoch not in on_disk:
-            raise BundleError(f"{run_dir} has no checkpoint of epoch {epoch} (on disk: {on_disk})")
+            raise BundleError(f"{run_dir} has no checkpoint or policy snapshot of epoch {epoch} (on disk: {on_disk})")
     else:
         raise BundleError(f"epoch must be 'best', 'last' or an epoch number, got {epoch!r}")
     evals = [r for r in evals if r["epoch"] == epoch]

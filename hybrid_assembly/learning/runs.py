@@ -201,6 +201,40 @@ def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
     return ts, meta
 
 
+def _no_training(ts, cfg: train.TrainConfig) -> dict:
+    """Epoch metrics of the initial state (no episodes, no updates yet)."""
+    n = cfg.num_seeds
+    nan = np.full(n, np.nan, np.float32)
+    return {"episodes": np.zeros(n), "return_sum": np.zeros(n), "successes": np.zeros(n),
+            "force_violations": np.zeros(n), "env_steps": np.asarray(ts.env_steps), "grad_steps": np.asarray(ts.sac.step),
+            **{k: nan for k in ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q1")}}
+
+
+def save_policy_snapshot(run_dir: pathlib.Path, epoch: int, policies: Policy, lead: float, env_steps) -> pathlib.Path:
+    """The seeds' policies at an evaluated epoch, ``RUN/policies/epoch_NNNNN.msgpack`` (+ ``.json``):
+    a few hundred kB, so that ``export`` can pick the best evaluated policy of the whole run,
+    not only among the full checkpoints kept on disk."""
+    from flax import serialization
+
+    folder = pathlib.Path(run_dir) / "policies"
+    folder.mkdir(parents=True, exist_ok=True)
+    base = folder / f"epoch_{int(epoch):05d}"
+    blob = serialization.to_bytes(jax.tree.map(np.asarray, jax.device_get(policies.arrays())))
+    meta = {**policies.meta(), "lead": float(lead), "env_steps": np.asarray(env_steps).tolist(), "epoch": int(epoch),
+            "sha256": hashlib.sha256(blob).hexdigest()}
+    for path, data in ((base.with_suffix(".msgpack"), blob), (base.with_suffix(".json"), json.dumps(meta).encode())):
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_bytes(data)
+        tmp.replace(path)
+    return base
+
+
+def snapshot_epochs(run_dir: pathlib.Path) -> list[int]:
+    """Epochs with a policy snapshot (every evaluated epoch, the initial policy's 0 included)."""
+    folder = pathlib.Path(run_dir) / "policies"
+    return sorted(int(p.stem.split("_")[1]) for p in folder.glob("epoch_*.json")) if folder.is_dir() else []
+
+
 def seed_policies(cfg: train.TrainConfig, ts) -> Policy:
     """The policies of a run's state, one per vmapped seed (leading axis)."""
     return jax.vmap(lambda t: train.policy_of(cfg, t))(ts)
@@ -283,8 +317,18 @@ def checkpoint_meta(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[in
 
 
 def load_policies(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[int, Policy, dict]:
-    """The seeds' policies of a checkpoint (leading seed axis, numpy leaves) and their meta
-    (``lead``, ``env_steps`` per seed), from the checkpoint's ``policy`` item alone."""
+    """The seeds' policies of an evaluated epoch's snapshot or a checkpoint's ``policy`` item
+    (leading seed axis, numpy leaves) and their meta (``lead``, ``env_steps`` per seed)."""
+    if epoch is not None and epoch in snapshot_epochs(run_dir):
+        from flax import serialization
+
+        base = pathlib.Path(run_dir) / "policies" / f"epoch_{int(epoch):05d}"
+        meta = json.loads(base.with_suffix(".json").read_text())
+        blob = base.with_suffix(".msgpack").read_bytes()
+        if hashlib.sha256(blob).hexdigest() != meta["sha256"]:
+            raise RunError(f"{base}.msgpack does not match its SHA-256 (corrupt or replaced file)")
+        tree = serialization.msgpack_restore(blob)
+        return epoch, Policy.from_arrays(jax.tree.map(np.asarray, tree), meta), meta
     epoch, meta = checkpoint_meta(run_dir, epoch)
     if "policy" not in meta:
         raise RunError(f"{run_dir} epoch {epoch} has no policy item (written by an older version)")
@@ -493,6 +537,16 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
     epoch = start_epoch
     run_epoch, run_eval = _compiled(trainer, ts, cfg, log)
     durations: list[float] = []
+    if not resume and cfg.eval_initial:  # the policy SAC starts from, evaluated on the same starts
+        ev = jax.device_get(run_eval(ts))
+        wall = time.perf_counter() - t0
+        rows = _rows(0, wall, float("nan"), _no_training(ts, cfg), ev, cfg)
+        history.extend(rows)
+        if max(r["eval_success"] for r in rows) >= cfg.success_target:
+            first = {"wall_s": wall, "env_steps": 0, "epoch": 0}
+        _log_epoch(log, 0, cfg, rows, True, wall)
+        writer.epoch(rows)
+        save_policy_snapshot(run_dir, 0, seed_policies(cfg, ts), trainer.env.lead, ts.env_steps)
     progress = _progress_bar(end - start_epoch)
     try:
         for epoch in range(start_epoch + 1, end + 1):
@@ -508,6 +562,8 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             durations.append(time.perf_counter() - te)
             rows = _rows(epoch, wall, sps, m, ev, cfg)
             history.extend(rows)
+            if ev is not None:
+                save_policy_snapshot(run_dir, epoch, seed_policies(cfg, ts), trainer.env.lead, ts.env_steps)
             if ev is not None and first is None:
                 best = max(r["eval_success"] for r in rows)
                 if best >= cfg.success_target:

@@ -101,6 +101,10 @@ class TrainConfig:
     """Checkpoints kept on disk (the newest)."""
     success_target: float = dataclasses.field(default=0.9, metadata=_LOOP)
     """Evaluation success rate whose first crossing is reported (wall-clock to target)."""
+    eval_initial: bool = dataclasses.field(default=True, metadata=_LOOP)
+    """Evaluate the initial policy too (epoch 0, before any learning): the baseline SAC starts
+    from, and a candidate for ``export`` (the best evaluated policy is never worse than it on
+    the evaluation starts)."""
 
     def __post_init__(self):
         guidance.check_framework(self.framework)
