@@ -130,6 +130,9 @@ class _FakeRTDE:
     def getActualTCPForce(self):
         return list(self.tcp[self.k])
 
+    def getTimestamp(self):
+        return self.k * 0.002
+
 
 def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
     b = tiny_bundle[1]
@@ -160,6 +163,90 @@ def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
     np.testing.assert_allclose(got.wrench, ref.wrench, atol=1e-4)
     ur.stop()
     assert fake.calls[-2:] == [("servoStop",), ("stopScript",)]
+
+
+class _FaultyMuJoCo(deploy.MuJoCoRobot):
+    """The simulated UR3e with one sensor fault from 2 ms tick ``at`` on, for ``ticks`` ticks."""
+
+    def __init__(self, model):
+        super().__init__(model)
+        self.fault, self.at, self.ticks, self.k, self._last = None, 30, 1, 0, None
+
+    def reset(self, q0):
+        super().reset(q0)
+        self.k, self._last = 0, None
+
+    def send_joint_targets(self, q):
+        super().send_joint_targets(q)
+        self.k += 1
+
+    def _on(self):
+        return self.fault is not None and self.at <= self.k < self.at + self.ticks
+
+    def _fresh(self):
+        q, qd = super().read_joints()
+        return q, qd, super().read_wrench(), float(self.data.time)
+
+    def _packet(self):
+        if self.fault == "dropout" and self._on() and self._last is not None:
+            return self._last  # the previous packet again, stamp included
+        q, qd, w, t = self._fresh()
+        if self._on() and self.fault == "nan":
+            w = w.copy()
+            w[2] = np.nan
+        if self._on() and self.fault == "spike":
+            w = w + np.array([0.0, 0.0, 200.0, 0.0, 0.0, 0.0])
+        if self.fault == "frozen" and self.k >= self.at:
+            q, qd = self._last[0], self._last[1]
+        self._last = (q, qd, w, t)
+        return self._last
+
+    def read_joints(self):
+        return self._packet()[:2]
+
+    def read_wrench(self):
+        return self._last[2] if self._last is not None else self._packet()[2]
+
+    def read_stamp(self):
+        return self._last[3] if self._last is not None else self._packet()[3]
+
+
+def test_sensor_faults_end_in_defined_reactions(tiny_bundle):
+    """Dropouts, spikes, a NaN reading and a frozen encoder: each is held, rejected or stops the
+    arm; never an exception, never a non-finite or unbounded command."""
+    b = tiny_bundle[1]
+    robot = _FaultyMuJoCo(deploy.Deployer(b).env.mj_model)
+    dep = deploy.Deployer(b, robot)
+    q0 = dep.env.solve_ik_cpu(np.asarray(dep.env.config.start_pose))
+    speed = np.asarray(dep.env.config.failsafe.speed_limit) * dep.env.config.control_dt
+
+    def run(fault=None, at=30, ticks=1):
+        robot.fault, robot.at, robot.ticks = fault, at, ticks
+        log = dep.run_episode(q0, max_steps=4)
+        sent = np.concatenate([q0[None], log.q_targets]) if len(log.q_targets) else q0[None]
+        assert np.all(np.isfinite(sent)) and np.all(np.abs(np.diff(sent, axis=0)) <= speed * (1 + 1e-6))
+        codes = int(np.bitwise_or.reduce(log.failsafe)) if len(log.failsafe) else 0
+        return log.summary, codes, len(log.q_targets)
+
+    clean, codes, n = run()
+    assert clean["outcome"] == "timeout" and clean["fault"] is None and n == 100 and codes & (16 | 32 | 64 | 128) == 0
+    s, codes, n = run("nan")  # the NaN arrives after the 30th command: nothing more is sent
+    assert s["outcome"] == "sensor_fault" and "non-finite wrench" in s["fault"] and n == 30 and codes & 64
+    assert robot.stopped
+    s, codes, n = run("spike")  # a one-tick 200 N outlier is replaced by the last good reading
+    assert s["outcome"] == "timeout" and codes & 32 and s["peak_force_n"] < 45 and s["sensor_faults"]["spike"] == 1
+    s, codes, n = run("spike", ticks=20)  # a lasting jump is believed after 3 ticks: the hard limit stops
+    assert s["outcome"] == "hard_limit" and n <= 34
+    s, codes, n = run("dropout", ticks=3)  # three missed packets are bridged with the last good one
+    assert s["outcome"] == "timeout" and codes & 16 and s["sensor_faults"]["stale"] == 3 and n == 100
+    s, codes, n = run("dropout", ticks=20)  # a lasting dropout stops after 5 held ticks
+    assert s["outcome"] == "sensor_fault" and "no new reading" in s["fault"] and n == 30 + 5
+    s, codes, n = run("frozen")  # the encoder stops updating while the arm is commanded to move
+    assert s["outcome"] == "sensor_fault" and "joint" in s["fault"] and codes & 128 and n < 100
+    # A faulty first reading: the episode does not start (no command at all).
+    robot.fault, robot.at, robot.ticks = "nan", 0, 1
+    log = dep.run_episode(q0, max_steps=4)
+    assert log.summary["outcome"] == "sensor_fault" and len(log.q_targets) == 0 and robot.stopped
 
 
 def test_missing_ur_rtde_says_how_to_install():

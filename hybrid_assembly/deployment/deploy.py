@@ -14,7 +14,10 @@ hardware class has only been run against a recording stand-in of the ``ur-rtde``
 (tests), never on a robot.
 
 Safety on top of the training fail-safe: a hard wrench limit that stops the arm at once and
-ends the episode (``hard_limit``), and the UR3e joint speed limits enforced on every command.
+ends the episode (``hard_limit``), the UR3e joint speed limits enforced on every command, and
+a check of every reading (dropouts, spikes, non-finite values, a frozen encoder, a robot not
+following: :mod:`hybrid_assembly.deployment.sensor_guard`), each fault held, rejected or
+ending the episode as ``sensor_fault``.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import mujoco
 import numpy as np
 
 from hybrid_assembly.deployment import bundle as bundle_lib
+from hybrid_assembly.deployment.sensor_guard import SensorGuard, SensorGuardConfig
 from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from hybrid_assembly.imitation import guidance
@@ -58,6 +62,8 @@ class DeployConfig:
     """Measured torque that stops the arm at once [N m]."""
     max_steps: int | None = None
     """Policy steps per episode (None: the bundle's episode length)."""
+    sensors: SensorGuardConfig = SensorGuardConfig()
+    """Checks of every joint and wrench reading (:mod:`hybrid_assembly.deployment.sensor_guard`)."""
 
 
 def check_bundle(b: bundle_lib.Bundle, cfg: DeployConfig) -> None:
@@ -111,6 +117,11 @@ class Robot(abc.ABC):
     def stop(self) -> None:
         """Stop motion now."""
 
+    def read_stamp(self) -> float | None:
+        """Time stamp of the latest readings (a new value per fresh packet), or None where the
+        interface gives none (then dropouts cannot be told from a steady state)."""
+        return None
+
 
 class MuJoCoRobot(Robot):
     """The UR3e in native MuJoCo (CPU): position servos, a wrist F/T sensor, 2 ms steps."""
@@ -142,6 +153,9 @@ class MuJoCoRobot(Robot):
         if not self.stopped:
             self.data.ctrl[:] = q
         mujoco.mj_step(self.model, self.data)
+
+    def read_stamp(self):
+        return float(self.data.time)
 
     def stop(self):
         self.data.ctrl[:] = self.data.qpos
@@ -185,6 +199,9 @@ class URRtdeRobot(Robot):
     def read_wrench(self):
         return np.asarray(self.receive.getActualTCPForce(), float)
 
+    def read_stamp(self):
+        return float(self.receive.getTimestamp())
+
     def send_joint_targets(self, q):
         t0 = self.control.initPeriod()
         self.control.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead, self.gain)
@@ -210,7 +227,8 @@ class EpisodeLog:
     kp_pos: np.ndarray
     kp_force: np.ndarray
     s: np.ndarray
-    failsafe: np.ndarray  # bit codes: 1 IK refused, 2 joint speed limited, 4 force stop, 8 hard limit
+    failsafe: np.ndarray  # bit codes: 1 IK refused, 2 joint speed limited, 4 force stop, 8 hard limit,
+    # 16 stale wrench held, 32 wrench spike rejected, 64 non-finite reading, 128 joints frozen / lagging
     obs: np.ndarray  # policy input (before normalisation)
     action: np.ndarray
     p_cmd: np.ndarray  # controller pose command at the end of the step
@@ -261,6 +279,7 @@ class Deployer:
 
         self._policy_step = jax.jit(policy_step)
         self._tick = jax.jit(tick)
+        self.guard = SensorGuard(config.sensors)
 
     # -- kinematics ----------------------------------------------------------------
     def flange_rotation(self, q: np.ndarray) -> np.ndarray:
@@ -287,6 +306,16 @@ class Deployer:
         mujoco.mj_kinematics(m, d)
         return env_lib.Kinematics.from_mujoco(d, q, qd)
 
+    def _fault_log(self, reason: str) -> EpisodeLog:
+        """The log of an episode that could not start (a faulty first reading)."""
+        a, z = self._space.size, np.zeros((0, 6))
+        summary = {"outcome": "sensor_fault", "success": False, "time_to_insert_s": None, "steps": 0,
+                   "peak_force_n": 0.0, "peak_torque_nm": 0.0, "ik_refusals": 0, "speed_limited_steps": 0,
+                   "fault": reason, "sensor_faults": dict(self.guard.counts)}
+        return EpisodeLog(time=np.zeros(0), pose=z, pose_error=z, wrench=z, target=z, kp_pos=z, kp_force=z, s=z,
+                          failsafe=np.zeros(0, int), obs=np.zeros((0, self.env.observation_size)),
+                          action=np.zeros((0, a)), p_cmd=z, q_targets=z, summary=summary)
+
     def true_pose(self) -> np.ndarray | None:
         """L's true pose in the task frame where the robot is simulated (None on hardware)."""
         if not isinstance(self.robot, MuJoCoRobot):
@@ -304,12 +333,16 @@ class Deployer:
         robot = self.robot
         robot.reset(np.asarray(q0, float))
         q, qd = robot.read_joints()
+        first = self.guard.reset(q, qd, robot.read_wrench(), robot.read_stamp())
+        if first.stop is not None:  # nothing sensible to start from: stop before any command
+            robot.stop()
+            return self._fault_log(first.stop)
         q_fk = q.copy()
         self._kin.qpos[:] = q
         mujoco.mj_kinematics(self.env.mj_model, self._kin)
         # MuJoCo's sensor is zeroed here in software, as the env does at reset; ur-rtde zeroes the
         # real sensor in Robot.reset (zeroFtSensor), so its readings arrive zeroed.
-        raw = jnp.asarray(self._raw_sensor(robot.read_wrench(), q))
+        raw = jnp.asarray(self._raw_sensor(first.wrench, q))
         calib = env_lib.SensorCalibration.zeroed(raw if robot.wrench_frame == "sensor" else None)
         kin = self._kinematics(q_fk, q, qd)
         meas0 = self.env.measure(kin, raw, calib)
@@ -318,7 +351,7 @@ class Deployer:
         last_action = jnp.zeros(self._space.size)
         logs = {k: [] for k in ("pose", "pose_error", "wrench", "target", "kp_pos", "kp_force", "s", "failsafe", "obs",
                                 "action", "p_cmd")}
-        sent, peak_f, peak_t, outcome, success_step = [], 0.0, 0.0, "timeout", None
+        sent, peak_f, peak_t, outcome, success_step, fault = [], 0.0, 0.0, "timeout", None, None
         w_mean = meas0.wrench  # the step-mean wrench the observation carries (env.step averages likewise)
         for step in range(steps):
             obs, action, gains, target, meas = self._policy_step(kin, raw, calib, target, last_action,
@@ -343,13 +376,25 @@ class Deployer:
                 # UR3e joint speed limits, enforced again on what is sent (against the last command,
                 # as the fail-safe does; a no-op unless something upstream is wrong).
                 q_cmd = q_prev + np.clip(q_cmd - q_prev, -speed * dt, speed * dt)
+                if not SensorGuard.command_ok(q_cmd):
+                    robot.stop()
+                    code |= 64
+                    outcome, fault = "sensor_fault", "non-finite joint command (not sent)"
+                    break
                 robot.send_joint_targets(q_cmd)
                 sent.append(q_cmd)
                 tick = tick.replace(q_target=jnp.asarray(q_cmd))
                 q_fk = q
-                q, qd = robot.read_joints()
+                q_read, qd_read = robot.read_joints()
+                chk = self.guard.check(q_read, qd_read, robot.read_wrench(), q_cmd, q_prev, robot.read_stamp())
+                code |= chk.code
+                if chk.stop is not None:
+                    robot.stop()
+                    outcome, fault = "sensor_fault", chk.stop
+                    break
+                q, qd = chk.q, chk.qd
                 kin = self._kinematics(q_fk, q, qd)
-                raw = jnp.asarray(self._raw_sensor(robot.read_wrench(), q))
+                raw = jnp.asarray(self._raw_sensor(chk.wrench, q))
             last_action = action
             w_mean = jnp.asarray(w_sum / cfg.n_substeps, jnp.float32)
             if video is not None and isinstance(robot, MuJoCoRobot):
@@ -359,7 +404,7 @@ class Deployer:
                          ("kp_pos", gains.kp_pos), ("kp_force", gains.kp_force), ("s", gains.s), ("failsafe", code),
                          ("obs", obs), ("action", action), ("p_cmd", tick.ctrl.p_cmd)):
                 logs[k].append(np.asarray(v))
-            if outcome == "hard_limit":
+            if outcome in ("hard_limit", "sensor_fault"):
                 break
             if bool(tick.stopped):
                 outcome = "force_failsafe"
@@ -376,7 +421,8 @@ class Deployer:
                    "time_to_insert_s": success_step * cfg.policy_dt if success_step else None, "steps": n,
                    "peak_force_n": peak_f, "peak_torque_nm": peak_t,
                    "ik_refusals": int(sum(1 for c in logs["failsafe"] if c & 1)),
-                   "speed_limited_steps": int(sum(1 for c in logs["failsafe"] if c & 2))}
+                   "speed_limited_steps": int(sum(1 for c in logs["failsafe"] if c & 2)),
+                   "fault": fault, "sensor_faults": dict(self.guard.counts)}
         arr = {k: np.stack(v) if v else np.zeros((0,)) for k, v in logs.items()}
         return EpisodeLog(time=np.arange(1, n + 1) * cfg.policy_dt, q_targets=np.asarray(sent), summary=summary, **arr)
 
