@@ -21,7 +21,7 @@ from flax import struct
 
 @struct.dataclass
 class EpisodeStats:
-    """Per-episode results, leading axis = episode."""
+    """Per-episode results, leading axes = the batch; accumulated step by step by :func:`rollout`."""
 
     ret: jax.Array
     """Undiscounted return."""
@@ -37,41 +37,29 @@ class EpisodeStats:
     """Ticks whose IK solution the fail-safe refused."""
     jvel_limited: jax.Array
     """Ticks whose joint step the fail-safe slowed down."""
-    final_state: object
-    """The batched env state where each episode ended."""
+    final_state: object = None
+    """The env state(s) where each episode ended (set when the rollout returns)."""
+
+    @classmethod
+    def zero(cls, shape) -> EpisodeStats:
+        f, b = jnp.zeros(shape), jnp.zeros(shape, bool)
+        return cls(ret=f, success=b, force_violation=b, steps=f, peak_force=f, ik_fail=f, jvel_limited=f)
+
+    def add(self, nxt, live) -> EpisodeStats:
+        """This step's ``nxt`` state counted for the episodes still ``live``."""
+        m = nxt.metrics
+        return self.replace(ret=self.ret + jnp.where(live, nxt.reward, 0.0),
+                            success=self.success | (live & (m["success"] > 0)),
+                            force_violation=self.force_violation | (live & (m["force_violation"] > 0)),
+                            steps=self.steps + live,
+                            peak_force=jnp.maximum(self.peak_force, jnp.where(live, m["peak_force"], 0.0)),
+                            ik_fail=self.ik_fail + jnp.where(live, m["ik_fail"], 0.0),
+                            jvel_limited=self.jvel_limited + jnp.where(live, m["jvel_limited"], 0.0))
 
 
 def where_done(done: jax.Array, a, b):
     """``a`` where ``done`` (per leading-axis entry), else ``b``, for whole state pytrees."""
     return jax.tree.map(lambda x, y: jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y), a, b)
-
-
-@struct.dataclass
-class _Acc:
-    """Running per-episode totals of :func:`rollout` (leading axes = the batch)."""
-
-    done: jax.Array
-    ret: jax.Array
-    success: jax.Array
-    force_violation: jax.Array
-    steps: jax.Array
-    peak_force: jax.Array
-    ik_fail: jax.Array
-    jvel_limited: jax.Array
-
-    @classmethod
-    def zero(cls, shape) -> _Acc:
-        f, b = jnp.zeros(shape), jnp.zeros(shape, bool)
-        return cls(done=b, ret=f, success=b, force_violation=b, steps=f, peak_force=f, ik_fail=f, jvel_limited=f)
-
-    def add(self, nxt, live) -> _Acc:
-        m = nxt.metrics
-        return _Acc(done=self.done, ret=self.ret + jnp.where(live, nxt.reward, 0.0),
-                    success=self.success | (live & (m["success"] > 0)),
-                    force_violation=self.force_violation | (live & (m["force_violation"] > 0)),
-                    steps=self.steps + live, peak_force=jnp.maximum(self.peak_force, jnp.where(live, m["peak_force"], 0.0)),
-                    ik_fail=self.ik_fail + jnp.where(live, m["ik_fail"], 0.0),
-                    jvel_limited=self.jvel_limited + jnp.where(live, m["jvel_limited"], 0.0))
 
 
 def rollout(step: Callable, state, max_steps: int, done_fn: Callable | None = None,
@@ -100,33 +88,27 @@ def rollout(step: Callable, state, max_steps: int, done_fn: Callable | None = No
     done_fn = done_fn or (lambda s: s.done > 0)
 
     def advance(carry, i):
-        state, acc = carry
-        nxt = where_done(acc.done, state, step(state, i))
-        acc = acc.add(nxt, ~acc.done)
-        acc = acc.replace(done=acc.done | done_fn(nxt))
-        return nxt, acc
+        state, done, stats = carry
+        nxt = where_done(done, state, step(state, i))
+        return nxt, done | done_fn(nxt), stats.add(nxt, ~done)
 
-    init = (state, _Acc.zero(state.done.shape))
+    init = (state, jnp.zeros(state.done.shape, bool), EpisodeStats.zero(state.done.shape))
     if record is None:
         def cond(c):
-            return (c[2] < max_steps) & ~jnp.all(c[1].done)
+            return (c[3] < max_steps) & ~jnp.all(c[1])
 
         def body(c):
-            nxt, acc = advance((c[0], c[1]), c[2])
-            return nxt, acc, c[2] + 1
+            return (*advance(c[:3], c[3]), c[3] + 1)
 
-        final, acc, _ = jax.lax.while_loop(cond, body, (*init, jnp.zeros((), jnp.int32)))
+        final, _, stats, _ = jax.lax.while_loop(cond, body, (*init, jnp.zeros((), jnp.int32)))
         log = None
     else:
         def scan_body(carry, i):
-            nxt, acc = advance(carry, i)
-            return (nxt, acc), record(nxt, acc.done, i)
+            carry = advance(carry, i)
+            return carry, record(carry[0], carry[1], i)
 
-        (final, acc), log = jax.lax.scan(scan_body, init, jnp.arange(max_steps))
-    stats = EpisodeStats(ret=acc.ret, success=acc.success, force_violation=acc.force_violation, steps=acc.steps,
-                         peak_force=acc.peak_force, ik_fail=acc.ik_fail, jvel_limited=acc.jvel_limited,
-                         final_state=final)
-    return stats, log
+        (final, _, stats), log = jax.lax.scan(scan_body, init, jnp.arange(max_steps))
+    return stats.replace(final_state=final), log
 
 
 def run_episodes(v_step: Callable, act: Callable, state, max_steps: int) -> EpisodeStats:
