@@ -231,6 +231,14 @@ def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path, monkeypat
     # The initial policy's snapshot exports and acts as the untrained actor of the state.
     b0 = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "e0", log=lambda s: None, epoch=0))
     assert b0.meta["provenance"]["epoch"] == 0 and b0.meta["provenance"]["env_steps"] == 0
+    # A checkpoint's own policy item holds the same policy as that epoch's snapshot.
+    import shutil
+
+    shutil.copytree(run_dir / "full", tmp_path / "no_snapshots", ignore=shutil.ignore_patterns("policies"))
+    _, from_ckpt, m_ckpt = runs.load_policies(tmp_path / "no_snapshots", 3)
+    _, from_snap, m_snap = runs.load_policies(run_dir / "full", 3)
+    assert m_ckpt["env_steps"] == m_snap["env_steps"] == [48] and m_ckpt["lead"] == m_snap["lead"]
+    assert _leaves_equal(from_ckpt, from_snap)
     with pytest.raises(bundle.BundleError, match="no checkpoint or policy snapshot of epoch 99"):
         bundle.export_run(run_dir / "full", tmp_path / "x", log=lambda s: None, epoch=99)
     # The last checkpoint is the trained state: the bundle's actor is the trainer's.

@@ -333,14 +333,7 @@ def load_policies(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[int,
     if "policy" not in meta:
         raise RunError(f"{run_dir} epoch {epoch} has no policy item (written by an older version)")
     _, arrays = load_checkpoint_arrays(run_dir, epoch, item="policy")
-    tree: dict = {}
-    for name, x in arrays.items():
-        *head, last = name.split(".")
-        node = tree
-        for part in head:
-            node = node.setdefault(part, {})
-        node[last] = x
-    return epoch, Policy.from_arrays(tree, meta["policy"]), meta["policy"]
+    return epoch, Policy.from_arrays(_nest(list(arrays), list(arrays.values())), meta["policy"]), meta["policy"]
 
 
 def _pick_epoch(run_dir: pathlib.Path, epoch: int | None) -> int:
