@@ -5,6 +5,7 @@ Commands (``hybrid-assembly GROUP COMMAND --help`` for the flags of each)::
     hybrid-assembly env info       model summary: joints, geoms, contact pairs, clearance, rates, spaces
     hybrid-assembly env rollout    scripted insertion rollout: success, time, peak force, plot + CSV
     hybrid-assembly bench env      steps/sec of the MJX env against batch size, and CPU MuJoCo
+    hybrid-assembly bench tick     where a controller tick's time goes (the subtractive per-part profile)
     hybrid-assembly bench train    our SAC vs Brax SAC on the guided env: steps/s, updates/s, time to 90 %
     hybrid-assembly demos generate human-like demonstrations executed in MJX -> NPZ/CSV
     hybrid-assembly demos validate check demonstration files (names file, row and problem)
@@ -136,6 +137,24 @@ class BenchEnv:
     """Env config overrides as FIELD=VALUE (e.g. scene.iterations=2)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class BenchTick:
+    """Where a controller tick's time goes: the full tick, bare physics and each part removed in turn."""
+
+    batch_sizes: tuple[int, ...] = (4096,)
+    """Env batch sizes to profile."""
+    steps: int = 4
+    """Policy steps per timed call (25 ticks each)."""
+    repeats: int = 3
+    """Timed calls per variant (the best is kept)."""
+    out: pathlib.Path | None = pathlib.Path("benchmarks/results.jsonl")
+    """Results file (JSON lines); one row per part and batch is appended."""
+    tag: str = ""
+    """Free-form label stored with each row."""
+    set: Assignments = ()
+    """Env config overrides as FIELD=VALUE (e.g. ik_solver="cholesky")."""
+
+
 def cmd_env_info(a: EnvInfo) -> int:
     from hybrid_assembly import envs
     from hybrid_assembly.sim import envtools
@@ -195,6 +214,16 @@ def cmd_bench_env(a: BenchEnv) -> int:
     ov = _overrides("P-14", None, None, a.set)
     bench.run_env_benchmark(a.batch_sizes, a.steps, a.out, cpu_mujoco=a.cpu_mujoco, cpu_rollouts=a.cpu_rollouts,
                             cpu_steps=a.cpu_steps, overrides=ov, physics=a.physics, tag=a.tag)
+    return 0
+
+
+def cmd_bench_tick(a: BenchTick) -> int:
+    from hybrid_assembly.sim import bench
+
+    if any(b < 1 for b in a.batch_sizes) or a.steps < 1 or a.repeats < 1:
+        raise SystemExit("error: batch sizes, --steps and --repeats must be >= 1")
+    bench.run_tick_profile(a.batch_sizes, a.steps, a.out, repeats=a.repeats, overrides=_overrides("P-14", None, None, a.set),
+                           tag=a.tag)
     return 0
 
 
@@ -762,6 +791,7 @@ COMMANDS = {
     ("env", "info"): (EnvInfo, cmd_env_info),
     ("env", "rollout"): (EnvRollout, cmd_env_rollout),
     ("bench", "env"): (BenchEnv, cmd_bench_env),
+    ("bench", "tick"): (BenchTick, cmd_bench_tick),
     ("bench", "train"): (BenchTrain, cmd_bench_train),
     ("demos", "generate"): (DemosGenerate, cmd_demos_generate),
     ("demos", "validate"): (DemosValidate, cmd_demos_validate),

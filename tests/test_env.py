@@ -124,3 +124,44 @@ def test_force_loop_backs_off_from_a_wall(env, jit_env):
     w2 = np.asarray(measure_state(env, s).wrench)
     assert np.linalg.norm(w2[:3]) < 0.2 * np.linalg.norm(w[:3]), (w, w2)
     assert not bool(s.done)
+
+
+def test_tick_profile_stand_ins_remove_only_their_part():
+    """`bench tick` times the tick with one part swapped for a stand-in: each stand-in must
+    change the tick (else its cost would read as zero), keep the shapes, and be undone after."""
+    env = envs.load("l_insertion")  # with sensor noise
+    import mujoco
+    import numpy as np
+
+    from hybrid_assembly.envs.l_insertion import env as env_lib
+    from hybrid_assembly.robot import action_spaces, ur3e
+    from hybrid_assembly.sim import tick_profile
+
+    d = mujoco.MjData(env.mj_model)
+    d.qpos[:6] = ur3e.HOME_Q
+    mujoco.mj_forward(env.mj_model, d)
+    kin = env_lib.Kinematics.from_mujoco(d)
+    # A light contact, and one beyond the force limit (where the fail-safe acts).
+    raws = [np.array([2.0, 0.0, 3.0, 0.0, 0.1, 0.0]), np.array([30.0, 0.0, 40.0, 0.0, 0.0, 0.0])]
+    calib = env_lib.SensorCalibration.zeroed()
+    p0 = env.measure(kin, raws[0], calib).p
+    tick = env_lib.TickState.start(p0, np.asarray(d.qpos[:6]))
+    gains = action_spaces.action_to_gains(env.action_space, env.config.gains, np.zeros(env.action_size))
+    target = p0 + np.array([0.002, 0.0, -0.002, 0.0, 0.01, 0.0])
+    key = jax.random.PRNGKey(0)
+
+    def run():
+        outs = [env.control_tick(kin, raw, tick, gains, target, calib, env._noise(key)) for raw in raws]
+        return np.stack([np.concatenate([np.asarray(o.state.q_target), np.asarray(o.wrench),
+                                         np.asarray(o.state.ctrl.p_cmd), [float(o.violated)]]) for o in outs])
+
+    full = run()
+    for part in tick_profile.PARTS:
+        with tick_profile.without(env, part):
+            changed = run()
+        assert changed.shape == full.shape
+        assert not np.allclose(changed, full, rtol=0, atol=1e-9), part
+        np.testing.assert_array_equal(run(), full)
+    with pytest.raises(ValueError, match="unknown part"):
+        with tick_profile.without(env, "physics"):
+            pass

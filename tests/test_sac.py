@@ -1,5 +1,6 @@
 """Tests of the SAC learner (hybrid_assembly.learning.sac) and the replay buffer (hybrid_assembly.learning.replay)."""
 
+import dataclasses
 import math
 
 import jax
@@ -218,3 +219,34 @@ def test_sac_learns_point_mass():
     assert random_return < -45.0
     assert learned_return > -20.0
     assert learned_return > random_return + 30.0
+
+
+def test_actor_mean_regulariser_adds_half_the_squared_mean(tiny):
+    """``actor_mean_reg`` adds ``w * 0.5 * sum(mean**2)`` of the pre-squash mean, nothing else."""
+    state, nets = tiny
+    batch, key = _batch(jax.random.PRNGKey(3)), jax.random.PRNGKey(4)
+    reg = dataclasses.replace(TINY, actor_mean_reg=2.5)
+    _, plain, _ = sac.batch_losses(nets, TINY)
+    _, regd, _ = sac.batch_losses(nets, reg)
+    l0, m0 = plain(state.actor_params, state.critic_params, state.log_alpha, batch, key)
+    l1, m1 = regd(state.actor_params, state.critic_params, state.log_alpha, batch, key)
+    mean, _ = jax.vmap(lambda o: nets.actor.apply(state.actor_params, o))(batch.obs)
+    expected = float(jnp.mean(0.5 * jnp.sum(mean**2, axis=-1)))
+    assert expected > 0
+    np.testing.assert_allclose(float(l1 - l0), 2.5 * expected, rtol=1e-5)
+    np.testing.assert_allclose(float(m1["actor_mean_sq"]), expected, rtol=1e-5)
+
+
+def test_actor_delay_holds_actor_and_temperature_while_the_critic_learns():
+    cfg = dataclasses.replace(TINY, actor_delay=3)
+    state = sac.init(jax.random.PRNGKey(0), OBS, ACT, cfg)
+    start = state
+    for i in range(3):
+        state, _ = sac.update(state, _batch(jax.random.PRNGKey(10 + i)), jax.random.PRNGKey(20 + i))
+    same = lambda a, b: all(bool(jnp.array_equal(x, y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))  # noqa: E731
+    assert same(state.actor_params, start.actor_params) and same(state.actor_opt_state, start.actor_opt_state)
+    assert float(state.log_alpha) == float(start.log_alpha)
+    assert not same(state.critic_params, start.critic_params)
+    state, _ = sac.update(state, _batch(jax.random.PRNGKey(13)), jax.random.PRNGKey(23))
+    assert not same(state.actor_params, start.actor_params)
+    assert float(state.log_alpha) != float(start.log_alpha)

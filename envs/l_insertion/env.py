@@ -92,6 +92,9 @@ class LInsertionConfig:
     """Reference wrench f_g (0 for L insertion)."""
     ik_damping: float = 0.01
     """Damping lambda of the DLS IK."""
+    ik_solver: str = "lu"
+    """How the DLS IK solves its 6x6 system each tick: ``lu`` or ``cholesky`` (the same step up
+    to rounding; a speed lever, ``hybrid-assembly bench tick``)."""
     ft_noise_std: tuple[float, float] = (1.0, 0.05)
     """Per-reading Gaussian noise of the F/T sensor (force [N], torque [N m])."""
     ft_bias_range: tuple[float, float] = (0.0, 0.0)
@@ -103,6 +106,8 @@ class LInsertionConfig:
 
     def __post_init__(self):
         action_spaces.get_action_space(self.action_space)
+        if self.ik_solver not in ik.IK_SOLVERS:
+            raise ValueError(f"ik_solver must be one of {ik.IK_SOLVERS}, got {self.ik_solver!r}")
         if self.n_substeps < 1 or self.episode_length < 1:
             raise ValueError("n_substeps and episode_length must be >= 1")
         for f in ("start_pose", "start_range", "f_goal", "obs_vel_scale"):
@@ -462,7 +467,7 @@ class LInsertion(brax_base.Env):
         pos_c = tpos + tmat @ ctrl.p_cmd[:3]
         mat_c = tmat @ spatial.euler_to_mat(ctrl.p_cmd[3:])
         err = ik.pose_error_world(pos_c, mat_c, meas.pos, meas.mat)
-        dq, residual = ik.dls_step(meas.jac, err, cfg.ik_damping)
+        dq, residual = ik.dls_step(meas.jac, err, cfg.ik_damping, cfg.ik_solver)
         q_new = d.qpos + dq
         # Fail-safe 1: IK solution.
         ik_ok = failsafe.check_ik(q_new, residual, self._joint_range, fs.ik_tol)

@@ -201,13 +201,17 @@ def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
     return ts, meta
 
 
+LOSS_KEYS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "actor_mean_sq", "q1")
+"""SAC metrics of an epoch kept in ``metrics.csv`` (means over the steps that learned)."""
+
+
 def _no_training(ts, cfg: train.TrainConfig) -> dict:
     """Epoch metrics of the initial state (no episodes, no updates yet)."""
     n = cfg.num_seeds
     nan = np.full(n, np.nan, np.float32)
     return {"episodes": np.zeros(n), "return_sum": np.zeros(n), "successes": np.zeros(n),
             "force_violations": np.zeros(n), "env_steps": np.asarray(ts.env_steps), "grad_steps": np.asarray(ts.sac.step),
-            **{k: nan for k in ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q1")}}
+            **{k: nan for k in LOSS_KEYS}}
 
 
 def save_policy_snapshot(run_dir: pathlib.Path, epoch: int, policies: Policy, lead: float, env_steps) -> pathlib.Path:
@@ -364,7 +368,7 @@ def _rows(epoch: int, wall: float, sps: float, m: dict, ev: dict | None, cfg: tr
                "train_return": float(m["return_sum"][i] / eps) if eps else float("nan"),
                "train_success": float(m["successes"][i] / eps) if eps else float("nan"),
                "train_force_violation": float(m["force_violations"][i] / eps) if eps else float("nan")}
-        for k in ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q1"):
+        for k in LOSS_KEYS:
             row[k] = float(m[k][i])
         for k in train.EVAL_KEYS:
             row["eval_" + k] = float(np.asarray(ev[k])[i]) if ev is not None else float("nan")

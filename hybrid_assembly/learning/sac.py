@@ -87,6 +87,15 @@ class SACConfig:
     """LayerNorm in the critics' hidden layers: bounds how far Q extrapolates to actions the
     replay has not seen (Ball et al. 2023, RLPD; Nauman et al. 2024), the overestimation that
     the actor otherwise climbs to the edges of the action box."""
+    actor_delay: int = 0
+    """Gradient steps of the critics alone before the actor and the temperature start to learn:
+    an actor that starts from a good policy (the base gains) is otherwise moved by a critic that
+    has not fit the returns yet."""
+    actor_mean_reg: float = 0.0
+    """Weight of ``0.5 * sum(mean**2)`` (the pre-squash mean) in the actor loss: the mean
+    regulariser of the SAC authors' reference implementation (``policy_mean_reg_weight``).
+    It keeps ``tanh(mean)``, the deterministic action, off the box's edges where it and the
+    sampled actions the critic was trained on part ways; action 0 is the controller's base gains."""
 
     def entropy_target(self, action_size: int) -> float:
         """The effective target entropy (``-action_size`` unless set)."""
@@ -222,8 +231,9 @@ def make_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Cal
         mean, log_std = actor.apply(actor_params, t.obs)
         action, log_prob = sample_action(mean, log_std, key)
         q = jnp.min(critic.apply(critic_params, t.obs, action))
-        loss = alpha * log_prob - q
-        return loss, {"actor_loss": loss, "entropy": -log_prob}
+        mean_sq = 0.5 * jnp.sum(mean**2)
+        loss = alpha * log_prob - q + config.actor_mean_reg * mean_sq
+        return loss, {"actor_loss": loss, "entropy": -log_prob, "actor_mean_sq": mean_sq}
 
     def alpha_loss(log_alpha, actor_params, t: Transition, key):
         mean, log_std = actor.apply(actor_params, t.obs)
@@ -380,6 +390,14 @@ def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState
     )
     a_updates, actor_opt_state = actor_opt.update(a_grads, state.actor_opt_state, state.actor_params)
     actor_params = optax.apply_updates(state.actor_params, a_updates)
+    if config.actor_delay > 0:
+        # The critics learn alone for the first ``actor_delay`` steps (actor, temperature and
+        # their optimiser states held).
+        live = state.step >= config.actor_delay
+        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(live, n, o), new, old)  # noqa: E731
+        actor_params, actor_opt_state = keep(actor_params, state.actor_params), keep(actor_opt_state,
+                                                                                    state.actor_opt_state)
+        log_alpha, alpha_opt_state = keep(log_alpha, state.log_alpha), keep(alpha_opt_state, state.alpha_opt_state)
 
     new_state = state.replace(
         actor_params=actor_params,

@@ -7,6 +7,7 @@ extra pass over the model is needed.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from hybrid_assembly.robot.spatial import rotvec_from_mat
@@ -23,14 +24,27 @@ def pose_error_world(pos_cmd, mat_cmd, pos, mat) -> jnp.ndarray:
     return jnp.concatenate([pos_cmd - pos, rotvec_from_mat(mat_cmd @ mat.T)])
 
 
-def dls_step(jac: jnp.ndarray, err: jnp.ndarray, damping: float) -> tuple[jnp.ndarray, jnp.ndarray]:
+IK_SOLVERS = ("lu", "cholesky")
+"""How :func:`dls_step` solves its 6x6 system: LU with pivoting (``jnp.linalg.solve``) or
+Cholesky (the matrix ``J J^T + lambda^2 I`` is symmetric positive definite)."""
+
+
+def dls_step(jac: jnp.ndarray, err: jnp.ndarray, damping: float, solver: str = "lu") -> tuple[jnp.ndarray, jnp.ndarray]:
     """Damped least squares ``dq = J^T (J J^T + lambda^2 I)^-1 e``.
+
+    ``solver`` is one of :data:`IK_SOLVERS`; both give the same step up to rounding.
 
     Returns:
       ``(dq, residual)`` with ``residual = ||J dq - e||``, the error the step leaves
       uncorrected to first order (large near singularities or for unreachable commands).
     """
     a = jac @ jac.T + (damping**2) * jnp.eye(jac.shape[0], dtype=jac.dtype)
-    dq = jac.T @ jnp.linalg.solve(a, err)
+    if solver == "lu":
+        y = jnp.linalg.solve(a, err)
+    elif solver == "cholesky":
+        y = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(a, lower=True), err)
+    else:
+        raise ValueError(f"unknown IK solver {solver!r}; choose one of {IK_SOLVERS}")
+    dq = jac.T @ y
     residual = jnp.linalg.norm(jac @ dq - err)
     return dq, residual

@@ -32,7 +32,7 @@ import numpy as np
 from mujoco import mjx
 
 from hybrid_assembly import envs
-from hybrid_assembly.sim import scripted
+from hybrid_assembly.sim import scripted, tick_profile
 
 
 def git_sha() -> str:
@@ -73,6 +73,8 @@ class EnvBenchResult:
     ticks_per_s: float
     compile_s: float
     physics_ticks_per_s: float | None = None
+    memory: dict | None = None
+    """XLA's byte counts of the compiled program (argument, output, temp, generated_code)."""
 
 
 def time_env(env, batch: int, steps: int, repeats: int = 2, seed: int = 0) -> EnvBenchResult:
@@ -95,6 +97,7 @@ def time_env(env, batch: int, steps: int, repeats: int = 2, seed: int = 0) -> En
     t0 = time.perf_counter()
     compiled = jax.jit(run, donate_argnums=0).lower(state, jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - t0
+    memory = tick_profile.memory_of(compiled)
     state, r = compiled(state, jax.random.PRNGKey(1))
     jax.block_until_ready(r)
     best = float("inf")
@@ -105,7 +108,7 @@ def time_env(env, batch: int, steps: int, repeats: int = 2, seed: int = 0) -> En
         best = min(best, time.perf_counter() - t0)
     sps = batch * steps / best
     return EnvBenchResult(batch=batch, policy_steps_per_s=sps, ticks_per_s=sps * env.config.n_substeps,
-                          compile_s=compile_s)
+                          compile_s=compile_s, memory=memory)
 
 
 def time_physics(env, batch: int, ticks: int, repeats: int = 2) -> float:
@@ -192,6 +195,34 @@ def time_cpu_mujoco(env, nroll: int, nstep: int, threads: int | None = None) -> 
     return nroll * nstep / dt, float(np.mean(ncon))
 
 
+def _per_env(memory: dict | None, batch: int) -> float | None:
+    """Device bytes per env of a compiled env program: its arguments (the batched state) and
+    temporaries, over the batch; ``None`` where XLA reports none."""
+    if not memory:
+        return None
+    return (memory.get("argument", 0) + memory.get("temp", 0)) / batch
+
+
+def run_tick_profile(batch_sizes, steps: int, out: pathlib.Path | None, repeats: int = 3,
+                     overrides: dict | None = None, tag: str = "", log=print) -> list[dict]:
+    """:func:`hybrid_assembly.sim.tick_profile.profile` at each batch size; rows appended to ``out``."""
+    env = envs.load("l_insertion", config_overrides=overrides)
+    info = environment_info()
+    log(f"device {info['device']}  jax {info['jax']}  mujoco {info['mujoco']}  mjx {info['mujoco_mjx']}  "
+        f"sha {info['git_sha'][:10]}  ik_solver {env.config.ik_solver}")
+    rows = []
+    for b in batch_sizes:
+        log(f"batch {b}:")
+        prof = tick_profile.profile(env, b, steps=steps, repeats=repeats, log=log)
+        log(tick_profile.table(prof))
+        rows += [{"benchmark": "tick_profile", "steps": steps, "overrides": overrides or {}, "tag": tag,
+                  "ik_solver": env.config.ik_solver, **r, **info} for r in prof]
+    if out is not None:
+        append_results(out, rows)
+        log(f"appended {len(rows)} rows to {out}")
+    return rows
+
+
 def append_results(path: pathlib.Path, rows: list[dict]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a") as f:
@@ -215,13 +246,15 @@ def run_env_benchmark(batch_sizes, steps: int, out: pathlib.Path | None, cpu_muj
     for b in batch_sizes:
         r = time_env(env, b, steps)
         row = {"benchmark": "mjx_env", "batch": b, "value": r.policy_steps_per_s, "unit": "policy_steps/s",
-               "ticks_per_s": r.ticks_per_s, "compile_s": r.compile_s, "steps": steps, **cfg_info, **info}
+               "ticks_per_s": r.ticks_per_s, "compile_s": r.compile_s, "steps": steps, "memory_bytes": r.memory,
+               "memory_bytes_per_env": _per_env(r.memory, b), **cfg_info, **info}
         if physics:
             row["physics_ticks_per_s"] = time_physics(env, b, ticks=env.config.n_substeps * max(2, steps // 4))
         rows.append(row)
+        mem = row["memory_bytes_per_env"]
         log(f"  mjx_env batch {b:>6}: {r.policy_steps_per_s:>12,.0f} policy steps/s  {r.ticks_per_s:>14,.0f} ticks/s"
             + (f"  (bare mjx.step {row['physics_ticks_per_s']:>14,.0f} ticks/s)" if physics else "")
-            + f"  compile {r.compile_s:.1f}s")
+            + f"  compile {r.compile_s:.1f}s" + (f"  {mem / 1024:.1f} KiB per env" if mem else ""))
     if cpu_mujoco:
         tps, ncon = time_cpu_mujoco(env, cpu_rollouts, cpu_steps)
         rows.append({"benchmark": "cpu_mujoco", "batch": cpu_rollouts, "value": tps, "unit": "ticks/s",
