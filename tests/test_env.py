@@ -132,8 +132,8 @@ def test_tick_profile_stand_ins_remove_only_their_part():
     env = envs.load("l_insertion")  # with sensor noise
     import mujoco
     import numpy as np
-
     from hybrid_assembly.envs.l_insertion import env as env_lib
+
     from hybrid_assembly.robot import action_spaces, ur3e
     from hybrid_assembly.sim import tick_profile
 
