@@ -251,6 +251,8 @@ def run_env_benchmark(batch_sizes, steps: int, out: pathlib.Path | None, cpu_muj
         if physics:
             row["physics_ticks_per_s"] = time_physics(env, b, ticks=env.config.n_substeps * max(2, steps // 4))
         rows.append(row)
+        if out is not None:  # row by row: a run cut short keeps what it measured
+            append_results(out, [row])
         mem = row["memory_bytes_per_env"]
         log(f"  mjx_env batch {b:>6}: {r.policy_steps_per_s:>12,.0f} policy steps/s  {r.ticks_per_s:>14,.0f} ticks/s"
             + (f"  (bare mjx.step {row['physics_ticks_per_s']:>14,.0f} ticks/s)" if physics else "")
@@ -263,7 +265,8 @@ def run_env_benchmark(batch_sizes, steps: int, out: pathlib.Path | None, cpu_muj
         log(f"  checks on this device: {CHECKS} (expected: insertion seated, straight line not)")
         log(f"  cpu_mujoco ({os.cpu_count()} threads, {cpu_rollouts} rollouts x {cpu_steps} steps, "
             f"{ncon:.1f} contacts): {tps:,.0f} ticks/s = {tps / env.config.n_substeps:,.0f} policy-step equivalents/s")
+        if out is not None:
+            append_results(out, rows[-1:])
     if out is not None:
-        append_results(out, rows)
         log(f"appended {len(rows)} rows to {out}")
     return rows
