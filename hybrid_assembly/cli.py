@@ -506,6 +506,9 @@ class DeployRun:
     """Write the first episode as a video (.gif, or .mp4 with the [video] extra); simulated robot only."""
     compare: pathlib.Path | None = None
     """A second bundle (e.g. the initial policy) run from the same start for the Fig. 8 side-by-side."""
+    fixture: pathlib.Path | None = None
+    """The fixture's measured pose in the robot base frame, a JSON file {"position": [x, y, z], "quaternion": [w, x, y, z]}
+    (or "rpy": [r, p, y]); default: the model's, as in training."""
     out: pathlib.Path | None = None
     """Folder for episode_*.npz logs, summary.json and fig8.png (default runs/deploy/NAME, NAME the
     bundle's folder, or its run's folder for RUN/bundle)."""
@@ -545,10 +548,11 @@ def cmd_deploy_run(a: DeployRun) -> int:
         return 2
     try:
         b = bundle.load(a.bundle)
+        fixture = deploy.FixtureCalibration.load(a.fixture) if a.fixture is not None else None
         robot = deploy.URRtdeRobot(a.host) if a.robot == "ur-rtde" else None
-        dep = deploy.Deployer(b, robot)
-        compare = deploy.Deployer(bundle.load(a.compare)) if a.compare is not None else None
-    except (bundle.BundleError, RuntimeError) as e:
+        dep = deploy.Deployer(b, robot, deploy.DeployConfig(fixture=fixture))
+        compare = deploy.Deployer(bundle.load(a.compare), config=dep.config) if a.compare is not None else None
+    except (bundle.BundleError, RuntimeError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     name = a.bundle.resolve().name if a.bundle.resolve().name != "bundle" else a.bundle.resolve().parent.name
@@ -557,10 +561,14 @@ def cmd_deploy_run(a: DeployRun) -> int:
     try:
         summary = deploy.run_episodes(dep, deploy.sample_start_poses(b.env_config, a.episodes, a.seed), out,
                                       max_steps=a.max_steps, video=a.video, compare=compare,
-                                      meta={"bundle": str(a.bundle), "robot": a.robot})
-    except (RuntimeError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+                                      meta={"bundle": str(a.bundle), "robot": a.robot,
+                                            "fixture": dataclasses.asdict(fixture) if fixture else None})
+    except KeyboardInterrupt:
+        print(f"interrupted: the robot was stopped and closed; logs so far in {out}", file=sys.stderr)
+        return 130
+    except (RuntimeError, ValueError, OSError) as e:
+        print(f"error: {e} (the robot was stopped and closed; logs so far in {out})", file=sys.stderr)
+        return 1
     print(f"success {summary['success_rate']:.0%}; wrote {out}/episode_*.npz, summary.json and fig8.png")
     return 0
 

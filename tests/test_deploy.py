@@ -99,6 +99,31 @@ class _FakeRTDE:
     def __init__(self, q, qd, tcp):
         self.q, self.qd, self.tcp, self.k = q, qd, tcp, 0
         self.calls = []
+        # Faults to inject, by servo cycle: the robot's protective stop, an exception from the
+        # interface (a lost connection), and slow cycles (seconds added to the clock).
+        self.protective_at = self.raise_at = None
+        self.slow_cycles, self.slow_s, self.now = set(), 0.0, 0.0
+
+    def clock(self):
+        return self.now
+
+    def setTcp(self, pose):
+        self.calls.append(("setTcp", list(pose)))
+
+    def setPayload(self, mass, cog):
+        self.calls.append(("setPayload", mass, list(cog)))
+
+    def disconnect(self):
+        self.calls.append(("disconnect",))
+
+    def isProtectiveStopped(self):
+        return self.protective_at is not None and self.k >= self.protective_at
+
+    def isEmergencyStopped(self):
+        return False
+
+    def getSafetyStatusBits(self):
+        return 1 | (4 if self.isProtectiveStopped() else 0)  # normal mode, + protective stop
 
     def moveJ(self, q, speed, accel):
         self.calls.append(("moveJ", list(q), speed, accel))
@@ -107,6 +132,7 @@ class _FakeRTDE:
         self.calls.append(("zeroFtSensor",))
 
     def initPeriod(self):
+        self.now += 0.002 + (self.slow_s if self.k in self.slow_cycles else 0.0)
         self.calls.append(("initPeriod",)); return self.k
 
     def waitPeriod(self, t):
@@ -122,6 +148,8 @@ class _FakeRTDE:
         self.calls.append(("stopScript",))
 
     def getActualQ(self):
+        if self.raise_at is not None and self.k >= self.raise_at:
+            raise RuntimeError("RTDE receive: connection lost")
         return list(self.q[self.k])
 
     def getActualQd(self):
@@ -152,8 +180,8 @@ def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
     ur = deploy.URRtdeRobot(control=fake, receive=fake)
     got = deploy.Deployer(b, ur).run_episode(q0, max_steps=4)
     servo = [c for c in fake.calls if c[0] == "servoJ"]
-    assert fake.calls[0][0] == "moveJ" and fake.calls[1] == ("zeroFtSensor",)
-    np.testing.assert_allclose(fake.calls[0][1], q0)
+    assert [c[0] for c in fake.calls[:4]] == ["setTcp", "setPayload", "moveJ", "zeroFtSensor"]
+    np.testing.assert_allclose(fake.calls[2][1], q0)
     assert len(servo) == len(ref.q_targets) == 100
     assert all(c[2:] == (0.0, 0.0, 0.002, 0.1, 300.0) for c in servo)
     assert sum(c[0] == "initPeriod" for c in fake.calls) == sum(c[0] == "waitPeriod" for c in fake.calls) == 100
@@ -161,8 +189,131 @@ def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
     # goes through a base -> sensor frame change (a few ulps, 1.2e-7 rad seen).
     np.testing.assert_allclose(np.array([c[1] for c in servo]), ref.q_targets, atol=1e-6, rtol=0)
     np.testing.assert_allclose(got.wrench, ref.wrench, atol=1e-4)
-    ur.stop()
-    assert fake.calls[-2:] == [("servoStop",), ("stopScript",)]
+    ur.close()
+    assert fake.calls[-4:] == [("servoStop",), ("stopScript",), ("disconnect",), ("disconnect",)]
+
+
+def _recorded_stream(b, steps=4):
+    """A short MuJoCo episode and what the UR would report along it (for the fake RTDE)."""
+    sim = deploy.Deployer(b)
+    rec = _RecordingMuJoCo(sim.env.mj_model)
+    sim.robot = rec
+    p0 = np.asarray(sim.env.config.start_pose)
+    q0 = sim.start_joints(p0)
+    sim.run_episode(q0, max_steps=steps)
+    zero = rec.raw[0]
+    tcp = []
+    for q, raw in zip(rec.q, rec.raw):
+        r = sim.flange_rotation(q)
+        z = raw - zero
+        tcp.append(np.concatenate([-(r @ z[:3]), -(r @ z[3:])]))
+    return sim, p0, rec.q, rec.qd, tcp
+
+
+def test_ur_rtde_safety_habits(tiny_bundle, tmp_path):
+    """TCP and payload from the grasp; the robot's protective stop, repeated control-cycle
+    overruns, an interface error and Ctrl-C mid-episode each stop the arm, and every way out of
+    a session ends in servoStop, stopScript and disconnect, with a readable log on disk."""
+    b = tiny_bundle[1]
+    sim, p0, q, qd, tcp = _recorded_stream(b)
+    tool = sim.tool
+    # The part frame sits below the flange by the tool length; the payload is the part.
+    assert tool.payload_kg == pytest.approx(b.env_config.scene.part_mass)
+    assert np.linalg.norm(tool.tcp[:3]) > 0.01 and np.all(np.isfinite(tool.tcp))
+
+    def session(**faults):
+        fake = _FakeRTDE(q, qd, tcp)
+        for k, v in faults.items():
+            setattr(fake, k, v)
+        ur = deploy.URRtdeRobot(control=fake, receive=fake, clock=fake.clock)
+        dep = deploy.Deployer(b, ur)
+        out = tmp_path / f"s{len(list(tmp_path.iterdir()))}"
+        err = None
+        try:
+            summary = deploy.run_episodes(dep, p0[None], out, max_steps=4, log=lambda s: None)
+        except BaseException as e:  # noqa: BLE001
+            err, summary = e, json.loads((out / "summary.json").read_text())
+        names = [c[0] for c in fake.calls]
+        assert names[-4:] == ["servoStop", "stopScript", "disconnect", "disconnect"], names[-6:]
+        assert names[:2] == ["setTcp", "setPayload"] and fake.calls[0][1] == list(tool.tcp)
+        assert fake.calls[1][1:] == (tool.payload_kg, list(tool.cog))
+        report = (out / "episode_000.txt").read_text()
+        return summary["episodes"][0], names, err, report
+
+    ep, names, err, report = session()
+    assert err is None and ep["outcome"] == "timeout" and names.count("servoJ") == 100 and ep["overruns"] == 0
+    assert "fail-safe history" in report and "last joint command" in report
+    ep, names, err, report = session(protective_at=30)  # the UR stops itself: we stop sending at once
+    assert ep["outcome"] == "robot_safety" and "protective stop" in ep["fault"] and names.count("servoJ") == 30
+    assert "robot safety stop: 1 step(s)" in report and "protective stop" in report.splitlines()[0]
+    slow = set(range(40, 60))  # 20 cycles of 4 ms: more than 1.5 periods each
+    ep, names, err, report = session(slow_cycles=slow, slow_s=0.002)
+    assert ep["outcome"] == "robot_safety" and "5 control cycles in a row" in ep["fault"]
+    assert names.count("servoJ") == 45 and ep["overruns"] == 5 and "control-cycle overruns: 5" in report
+    ep, names, err, report = session(slow_cycles={20, 50}, slow_s=0.002)  # isolated overruns are counted only
+    assert ep["outcome"] == "timeout" and ep["overruns"] == 2
+    ep, names, err, report = session(raise_at=12)  # the connection drops mid-episode
+    assert isinstance(err, RuntimeError) and "connection lost" in str(err)
+    assert ep["outcome"] == "robot_error" and "connection lost" in ep["fault"] and names.count("servoJ") == 12
+    assert names[-5] != "servoStop" or names.count("servoStop") >= 2  # stopped at the error, and again at close
+    assert "robot_error - RuntimeError: RTDE receive: connection lost" in report
+
+    class CtrlC(_FakeRTDE):
+        def servoJ(self, *a):
+            super().servoJ(*a)
+            if self.k == 7:
+                raise KeyboardInterrupt
+    fake = CtrlC(q, qd, tcp)
+    dep = deploy.Deployer(b, deploy.URRtdeRobot(control=fake, receive=fake, clock=fake.clock))
+    with pytest.raises(KeyboardInterrupt):
+        deploy.run_episodes(dep, p0[None], tmp_path / "ctrlc", max_steps=4, log=lambda s: None)
+    assert [c[0] for c in fake.calls][-4:] == ["servoStop", "stopScript", "disconnect", "disconnect"]
+    saved = json.loads((tmp_path / "ctrlc" / "summary.json").read_text())["episodes"][0]
+    assert saved["outcome"] == "interrupted" and saved["steps"] == 0
+
+
+def test_fixture_calibration(tiny_bundle, tmp_path):
+    """The fixture's measured pose replaces the model's: the model's own pose changes nothing,
+    a shifted one moves the start (and every command) with it; bad files are refused with the reason."""
+    b = tiny_bundle[1]
+    base = deploy.Deployer(b)
+    model_fx = deploy.FixtureCalibration.of_model(base.env.mj_model)
+    p0 = np.asarray(base.env.config.start_pose)
+    q_model = base.start_joints(p0)
+    same = deploy.Deployer(b, config=deploy.DeployConfig(fixture=model_fx))
+    np.testing.assert_allclose(same.start_joints(p0), q_model, atol=1e-9)
+    shifted = dataclasses.replace(model_fx, position=tuple(np.asarray(model_fx.position) + [0.004, 0.0, 0.0]))
+    dep = deploy.Deployer(b, config=deploy.DeployConfig(fixture=shifted))
+    q_shift = dep.start_joints(p0)
+    # The start joints put the part 4 mm further along x in the world...
+    import mujoco
+    m = base.env.mj_model
+    d = mujoco.MjData(m)
+    site = m.site("part_nominal").id
+    pos = []
+    for qq in (q_model, q_shift):
+        d.qpos[:] = qq
+        mujoco.mj_kinematics(m, d)
+        pos.append(d.site_xpos[site].copy())
+    np.testing.assert_allclose(pos[1] - pos[0], [0.004, 0, 0], atol=1e-6)
+    # ... and in the shifted task frame the robot measures the part at the start pose itself.
+    kin = dep._kinematics(q_shift, q_shift, np.zeros(6))
+    meas = dep.env.measure(kin, np.zeros(6), l_insertion.SensorCalibration.zeroed())
+    np.testing.assert_allclose(np.asarray(meas.p), p0, atol=1e-5)
+    # Files: quaternion or rpy; errors say what is wrong.
+    f = tmp_path / "fixture.json"
+    f.write_text(json.dumps({"position": list(model_fx.position), "rpy": [0.0, 0.0, 0.0]}))
+    assert deploy.FixtureCalibration.load(f).quaternion == (1.0, 0.0, 0.0, 0.0)
+    for bad, msg in ((json.dumps({"position": [0.3, 0, 0]}), "one of 'quaternion' or 'rpy'"),
+                     (json.dumps({"position": [300, 0, 0], "rpy": [0, 0, 0]}), "millimetres"),
+                     (json.dumps({"position": [0.3, 0, 0], "quaternion": [1, 1, 0, 0]}), "unit norm"),
+                     (json.dumps({"position": [0.3, 0, 0], "rpy": [0, 0, 0], "scale": 2}), "unknown keys"),
+                     ("{not json", "not JSON")):
+        f.write_text(bad)
+        with pytest.raises(ValueError, match=msg):
+            deploy.FixtureCalibration.load(f)
+    with pytest.raises(ValueError, match="no such file"):
+        deploy.FixtureCalibration.load(tmp_path / "missing.json")
 
 
 class _FaultyMuJoCo(deploy.MuJoCoRobot):

@@ -300,8 +300,9 @@ class LInsertion(brax_base.Env):
         return self._config.policy_dt
 
     # ------------------------------------------------------------------ helpers
-    def solve_ik_cpu(self, p, q0=ur3e.HOME_Q, iters: int = 200) -> np.ndarray:
-        """Joint vector that puts the part frame at task pose ``p`` (CPU MuJoCo, setup only)."""
+    def solve_ik_cpu(self, p, q0=ur3e.HOME_Q, iters: int = 200, fixture=None) -> np.ndarray:
+        """Joint vector that puts the part frame at task pose ``p`` (CPU MuJoCo, setup only);
+        ``fixture = (position, rotation matrix)`` puts the task frame there instead of the model's."""
         m = self._mj_model
         d = mujoco.MjData(m)
         q = np.array(q0, float)
@@ -309,7 +310,7 @@ class LInsertion(brax_base.Env):
             d.qpos[:] = q
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
-            pos_c, mat_c = self.task_to_world_np(d, p)
+            pos_c, mat_c = self.task_to_world_np(d, p, fixture)
             pos, mat = d.site_xpos[self._part_site], d.site_xmat[self._part_site].reshape(3, 3)
             err = np.asarray(ik.pose_error_world(pos_c, mat_c, pos, mat))
             if np.linalg.norm(err) < 1e-10:
@@ -320,8 +321,13 @@ class LInsertion(brax_base.Env):
             q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-8 * np.eye(6), err)
         return q
 
-    def task_to_world_np(self, d: mujoco.MjData, p) -> tuple[np.ndarray, np.ndarray]:
-        tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body].reshape(3, 3)
+    def task_to_world_np(self, d: mujoco.MjData, p, fixture=None) -> tuple[np.ndarray, np.ndarray]:
+        """World position and orientation of task pose ``p`` (task frame: the model's fixture,
+        or ``fixture = (position, rotation matrix)``)."""
+        if fixture is None:
+            tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body].reshape(3, 3)
+        else:
+            tpos, tmat = np.asarray(fixture[0], float), np.asarray(fixture[1], float).reshape(3, 3)
         return tpos + tmat @ np.asarray(p[:3]), tmat @ np.asarray(spatial.euler_to_mat(jnp.asarray(p[3:])))
 
     def true_pose(self, d: mjx.Data) -> jnp.ndarray:

@@ -64,6 +64,8 @@ class DeployConfig:
     """Policy steps per episode (None: the bundle's episode length)."""
     sensors: SensorGuardConfig = SensorGuardConfig()
     """Checks of every joint and wrench reading (:mod:`hybrid_assembly.deployment.sensor_guard`)."""
+    fixture: FixtureCalibration | None = None
+    """The fixture's measured pose in the robot base frame (None: the model's, as in training)."""
 
 
 def check_bundle(b: bundle_lib.Bundle, cfg: DeployConfig) -> None:
@@ -122,6 +124,125 @@ class Robot(abc.ABC):
         interface gives none (then dropouts cannot be told from a steady state)."""
         return None
 
+    def configure(self, tool: ToolSetup) -> None:
+        """Tell the robot what it carries (TCP and payload) before the first episode; the
+        simulated robot's model already has them."""
+
+    def safety_fault(self) -> str | None:
+        """Why the robot's own safety system forbids motion now (a protective or emergency stop,
+        a safety fault, repeated control-cycle overruns), or None. Checked every 2 ms cycle."""
+        return None
+
+    @property
+    def overruns(self) -> int:
+        """Control cycles that took longer than their period so far (0 where not timed)."""
+        return 0
+
+    def close(self) -> None:
+        """Stop and release the robot: called on every exit of a session, errors and Ctrl-C included."""
+        self.stop()
+
+
+@dataclasses.dataclass(frozen=True)
+class ToolSetup:
+    """What the robot carries, from the bundle's scene: the tool centre point (the part frame
+    in the flange frame, UR's pose vector ``[x, y, z, rx, ry, rz]``, metres and a rotation vector)
+    and the payload (mass [kg], centre of gravity in the flange frame [m])."""
+
+    tcp: tuple[float, ...]
+    payload_kg: float
+    cog: tuple[float, float, float]
+
+    @classmethod
+    def of_model(cls, model: mujoco.MjModel) -> ToolSetup:
+        """From the robot model: the nominal part frame (site ``part_nominal``, the grasp the
+        policy was trained with) and the bodies below the flange (gripper and part)."""
+        d = mujoco.MjData(model)
+        mujoco.mj_forward(model, d)
+        fl, part = model.site("flange").id, model.site("part_nominal").id
+        r_fl = d.site_xmat[fl].reshape(3, 3)
+        pos = r_fl.T @ (d.site_xpos[part] - d.site_xpos[fl])
+        rel = r_fl.T @ d.site_xmat[part].reshape(3, 3)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, rel.reshape(-1))
+        rotvec = np.zeros(3)
+        mujoco.mju_quat2Vel(rotvec, quat, 1.0)
+        tool = model.site_bodyid[fl]
+        mass = float(model.body_subtreemass[tool])
+        cog = r_fl.T @ (d.subtree_com[tool] - d.site_xpos[fl]) if mass > 0 else np.zeros(3)
+        return cls(tcp=tuple(float(v) for v in np.concatenate([pos, rotvec])), payload_kg=mass,
+                   cog=tuple(float(v) for v in cog))
+
+
+@dataclasses.dataclass(frozen=True)
+class FixtureCalibration:
+    """Where the fixture (the task frame) is in the robot's base frame, as measured in the cell.
+
+    Training uses the model's constant; on a real cell the fixture is wherever it was bolted
+    down, so ``deploy run --fixture FILE`` gives its measured pose: a JSON object
+    ``{"position": [x, y, z], "quaternion": [w, x, y, z]}`` (metres; or ``"rpy": [roll, pitch,
+    yaw]`` in radians, fixed axes x-y-z, instead of the quaternion). Everything the robot
+    believes about the task (measured pose, IK of the start pose and of every command) then
+    uses it; in simulation a calibration that differs from the model's is a mis-measured fixture.
+    """
+
+    position: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]
+    """Unit quaternion ``w, x, y, z``."""
+
+    def __post_init__(self):
+        pos, q = np.asarray(self.position, float), np.asarray(self.quaternion, float)
+        if pos.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(q))):
+            raise ValueError("fixture calibration: position needs 3 finite numbers and quaternion 4")
+        if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+            raise ValueError(f"fixture calibration: the quaternion must have unit norm, got {np.linalg.norm(q):.4f}")
+        if np.linalg.norm(pos) > 2.0:
+            raise ValueError(f"fixture calibration: position {pos.tolist()} is {np.linalg.norm(pos):.2f} m from the "
+                             f"base, beyond any UR3e reach (metres expected, not millimetres)")
+
+    @property
+    def matrix(self) -> np.ndarray:
+        q = np.asarray(self.quaternion, float)
+        m = np.zeros(9)
+        mujoco.mju_quat2Mat(m, q / np.linalg.norm(q))
+        return m.reshape(3, 3)
+
+    @classmethod
+    def load(cls, path: pathlib.Path) -> FixtureCalibration:
+        """Read and check a calibration file (errors name the file and the problem)."""
+        path = pathlib.Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"fixture calibration {path}: no such file") from None
+        except json.JSONDecodeError as e:
+            raise ValueError(f"fixture calibration {path}: not JSON ({e})") from None
+        if not isinstance(data, dict) or "position" not in data or ("quaternion" in data) == ("rpy" in data):
+            raise ValueError(f"fixture calibration {path}: needs 'position' and one of 'quaternion' or 'rpy'")
+        unknown = set(data) - {"position", "quaternion", "rpy", "comment"}
+        if unknown:
+            raise ValueError(f"fixture calibration {path}: unknown keys {sorted(unknown)}")
+        if "rpy" in data:
+            rpy = np.asarray(data["rpy"], float)
+            if rpy.shape != (3,):
+                raise ValueError(f"fixture calibration {path}: rpy needs 3 angles")
+            quat = np.zeros(4)
+            mujoco.mju_euler2Quat(quat, rpy, "XYZ")
+        else:
+            quat = np.asarray(data["quaternion"], float)
+        try:
+            return cls(position=tuple(float(v) for v in data["position"]), quaternion=tuple(float(v) for v in quat))
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"{path}: {e}") from None
+
+    @classmethod
+    def of_model(cls, model: mujoco.MjModel) -> FixtureCalibration:
+        """The fixture pose the model (and training) has."""
+        d = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, d)
+        b = model.body("fixture").id
+        return cls(position=tuple(float(v) for v in d.xpos[b]), quaternion=tuple(float(v) for v in d.xquat[b]))
+
 
 class MuJoCoRobot(Robot):
     """The UR3e in native MuJoCo (CPU): position servos, a wrist F/T sensor, 2 ms steps."""
@@ -168,14 +289,28 @@ class URRtdeRobot(Robot):
     ``servoJ(q, 0, 0, 1 / control_hz, lookahead, gain)`` every cycle, paced with ``initPeriod`` /
     ``waitPeriod``; joints from ``getActualQ`` / ``getActualQd``; the wrench from
     ``getActualTCPForce`` (base frame, TCP set to the flange); ``zeroFtSensor`` at reset.
-    ``control`` and ``receive`` may be injected (tests pass a recording stand-in).
+    ``control`` and ``receive`` may be injected (tests pass a recording stand-in), and so may
+    ``clock`` (seconds, monotonic).
+
+    The habits of real UR drivers: :meth:`configure` sets the TCP and payload of the bundle's
+    grasp (``setTcp``, ``setPayload``); :meth:`safety_fault` reads the protective and emergency
+    stops and the safety status bits every cycle; every cycle is timed from one ``initPeriod``
+    to the next, a cycle longer than ``overrun_tolerance`` periods counts as an overrun, and
+    ``max_overruns`` of them in a row stop the arm; :meth:`close` (``servoStop``,
+    ``stopScript``, ``disconnect`` of both interfaces) runs on every exit of a session.
     """
 
     wrench_frame = "base"
+    FAULT_BITS = {2: "protective stop", 3: "recovery mode", 4: "safeguard stop", 5: "system emergency stop",
+                  6: "robot emergency stop", 7: "emergency stop", 8: "safety violation", 9: "safety fault",
+                  10: "stopped due to safety"}
+    """Safety status bits (RTDE ``safety_status_bits``) that forbid motion; bits 0 and 1 are the
+    normal and reduced modes."""
 
     def __init__(self, host: str = "192.168.1.10", control: Any = None, receive: Any = None, lookahead: float = 0.1,
                  gain: float = 300.0, move_speed: float = 0.3, move_accel: float = 0.5,
-                 control_hz: float = DeployConfig.control_hz):
+                 control_hz: float = DeployConfig.control_hz, overrun_tolerance: float = 1.5, max_overruns: int = 5,
+                 clock: Any = None):
         if control is None or receive is None:
             try:
                 import rtde_control
@@ -184,14 +319,26 @@ class URRtdeRobot(Robot):
                 raise RuntimeError("the ur-rtde robot needs the optional extra: pip install 'hybrid-assembly[ur]'") from None
             control = control or rtde_control.RTDEControlInterface(host)
             receive = receive or rtde_receive.RTDEReceiveInterface(host)
+        import time
+
         self.control, self.receive = control, receive
         self.lookahead, self.gain = lookahead, gain
         self.move_speed, self.move_accel = move_speed, move_accel
         self.dt = 1.0 / control_hz  # the servo period, as DeployConfig checks the bundle against
+        self.overrun_tolerance, self.max_overruns = overrun_tolerance, max_overruns
+        self.clock = clock or time.perf_counter
+        self._last_cycle: float | None = None
+        self._overruns = self._in_a_row = 0
+        self.closed = False
+
+    def configure(self, tool: ToolSetup) -> None:
+        self.control.setTcp(list(tool.tcp))
+        self.control.setPayload(float(tool.payload_kg), list(tool.cog))
 
     def reset(self, q0):
         self.control.moveJ(list(map(float, q0)), self.move_speed, self.move_accel)
         self.control.zeroFtSensor()
+        self._last_cycle, self._in_a_row = None, 0
 
     def read_joints(self):
         return np.asarray(self.receive.getActualQ(), float), np.asarray(self.receive.getActualQd(), float)
@@ -204,12 +351,51 @@ class URRtdeRobot(Robot):
 
     def send_joint_targets(self, q):
         t0 = self.control.initPeriod()
+        now = self.clock()
+        if self._last_cycle is not None:
+            if now - self._last_cycle > self.overrun_tolerance * self.dt:
+                self._overruns += 1
+                self._in_a_row += 1
+            else:
+                self._in_a_row = 0
+        self._last_cycle = now
         self.control.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead, self.gain)
         self.control.waitPeriod(t0)
+
+    @property
+    def overruns(self) -> int:
+        return self._overruns
+
+    def safety_fault(self) -> str | None:
+        r = self.receive
+        if r.isEmergencyStopped():
+            return "emergency stop"
+        if r.isProtectiveStopped():
+            return "protective stop"
+        bits = int(r.getSafetyStatusBits())
+        named = [name for bit, name in self.FAULT_BITS.items() if bits >> bit & 1]
+        if named:
+            return "safety status: " + ", ".join(named)
+        if self._in_a_row >= self.max_overruns:
+            return (f"{self._in_a_row} control cycles in a row over {self.overrun_tolerance:g} x the "
+                    f"{1e3 * self.dt:g} ms period")
+        return None
 
     def stop(self):
         self.control.servoStop()
         self.control.stopScript()
+
+    def close(self):
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self.stop()
+        finally:
+            try:
+                self.control.disconnect()
+            finally:
+                self.receive.disconnect()
 
 
 # ----------------------------------------------------------------------------- the wrapper
@@ -227,8 +413,7 @@ class EpisodeLog:
     kp_pos: np.ndarray
     kp_force: np.ndarray
     s: np.ndarray
-    failsafe: np.ndarray  # bit codes: 1 IK refused, 2 joint speed limited, 4 force stop, 8 hard limit,
-    # 16 stale wrench held, 32 wrench spike rejected, 64 non-finite reading, 128 joints frozen / lagging
+    failsafe: np.ndarray  # bit codes per policy step: FAILSAFE_BITS
     obs: np.ndarray  # policy input (before normalisation)
     action: np.ndarray
     p_cmd: np.ndarray  # controller pose command at the end of the step
@@ -246,6 +431,48 @@ class EpisodeLog:
     def load(cls, path: pathlib.Path) -> EpisodeLog:
         z = np.load(path)
         return cls(**{k: z[k] for k in z.files if k != "summary"}, summary=json.loads(str(z["summary"])))
+
+    def report(self, title: str = "episode") -> str:
+        """A page a person can read after a failure: how and why the episode ended, the last
+        wrench, pose error and joint command, and the fail-safe history step by step."""
+        s = self.summary
+        lines = [f"{title}: {s['outcome']}" + (f" - {s['fault']}" if s.get("fault") else "")]
+        n = len(self.time)
+        t_end = float(self.time[-1]) if n else 0.0
+        lines.append(f"  policy steps {n} ({t_end:.2f} s), joint commands sent {len(self.q_targets)}"
+                     + (f", time to insert {s['time_to_insert_s']:.2f} s" if s.get("time_to_insert_s") else ""))
+        lines.append(f"  peak force {s['peak_force_n']:.1f} N, peak torque {s['peak_torque_nm']:.2f} N m")
+        if n:
+            w, e = self.wrench[-1], self.pose_error[-1]
+            lines.append(f"  last wrench (task frame): f = [{', '.join(f'{v:+.2f}' for v in w[:3])}] N, "
+                         f"tau = [{', '.join(f'{v:+.3f}' for v in w[3:])}] N m")
+            lines.append(f"  last pose error p_l - p: [{', '.join(f'{1e3 * v:+.2f}' for v in e[:3])}] mm, "
+                         f"[{', '.join(f'{1e3 * v:+.1f}' for v in e[3:])}] mrad")
+            lines.append(f"  last gains: K_p^p {float(np.mean(self.kp_pos[-1])):.2f}, "
+                         f"K_p^f {float(np.mean(self.kp_force[-1])):.4f}, S [{', '.join(f'{v:.2f}' for v in self.s[-1])}]")
+        if len(self.q_targets):
+            lines.append(f"  last joint command: [{', '.join(f'{v:+.4f}' for v in self.q_targets[-1])}] rad")
+        if s.get("overruns"):
+            lines.append(f"  control-cycle overruns: {s['overruns']}")
+        codes = np.asarray(self.failsafe, int)
+        history = []
+        for bit, name in FAILSAFE_BITS.items():
+            steps = np.flatnonzero(codes & bit)
+            if len(steps):
+                history.append(f"    {name}: {len(steps)} step(s), first at step {steps[0]} "
+                               f"({float(self.time[steps[0]]):.2f} s), last at step {steps[-1]}")
+        lines.append("  fail-safe history:" + ("" if history else " nothing fired"))
+        lines += history
+        faults = {k: v for k, v in (s.get("sensor_faults") or {}).items() if v}
+        if faults:
+            lines.append("  sensor checks: " + ", ".join(f"{k} {v} tick(s)" for k, v in faults.items()))
+        return "\n".join(lines)
+
+
+FAILSAFE_BITS = {1: "IK step refused", 2: "joint speed limited", 4: "force fail-safe stop", 8: "hard wrench limit",
+                 16: "stale wrench held", 32: "wrench spike rejected", 64: "non-finite reading or command",
+                 128: "joints frozen or lagging", 256: "robot safety stop"}
+"""What each bit of :attr:`EpisodeLog.failsafe` means."""
 
 
 class Deployer:
@@ -280,6 +507,15 @@ class Deployer:
         self._policy_step = jax.jit(policy_step)
         self._tick = jax.jit(tick)
         self.guard = SensorGuard(config.sensors)
+        self._fixture_body = m.body("fixture").id
+        self.fixture = config.fixture  # None: the model's fixture pose, as in training
+        self.tool = ToolSetup.of_model(m)
+        self.robot.configure(self.tool)
+
+    def start_joints(self, p0: np.ndarray) -> np.ndarray:
+        """Joints that put the part at task pose ``p0``, in the calibrated task frame."""
+        fx = None if self.fixture is None else (np.asarray(self.fixture.position), self.fixture.matrix)
+        return self.env.solve_ik_cpu(p0, fixture=fx)
 
     # -- kinematics ----------------------------------------------------------------
     def flange_rotation(self, q: np.ndarray) -> np.ndarray:
@@ -304,17 +540,10 @@ class Deployer:
         m, d = self.env.mj_model, self._kin
         d.qpos[:] = q_fk
         mujoco.mj_kinematics(m, d)
+        if self.fixture is not None:  # the task frame where the cell's calibration puts it
+            d.xpos[self._fixture_body] = self.fixture.position
+            d.xmat[self._fixture_body] = self.fixture.matrix.reshape(-1)
         return env_lib.Kinematics.from_mujoco(d, q, qd)
-
-    def _fault_log(self, reason: str) -> EpisodeLog:
-        """The log of an episode that could not start (a faulty first reading)."""
-        a, z = self._space.size, np.zeros((0, 6))
-        summary = {"outcome": "sensor_fault", "success": False, "time_to_insert_s": None, "steps": 0,
-                   "peak_force_n": 0.0, "peak_torque_nm": 0.0, "ik_refusals": 0, "speed_limited_steps": 0,
-                   "fault": reason, "sensor_faults": dict(self.guard.counts)}
-        return EpisodeLog(time=np.zeros(0), pose=z, pose_error=z, wrench=z, target=z, kp_pos=z, kp_force=z, s=z,
-                          failsafe=np.zeros(0, int), obs=np.zeros((0, self.env.observation_size)),
-                          action=np.zeros((0, a)), p_cmd=z, q_targets=z, summary=summary)
 
     def true_pose(self) -> np.ndarray | None:
         """L's true pose in the task frame where the robot is simulated (None on hardware)."""
@@ -325,49 +554,96 @@ class Deployer:
     # -- one episode -----------------------------------------------------------------
     def run_episode(self, q0: np.ndarray, max_steps: int | None = None, video: VideoRecorder | None = None) -> EpisodeLog:
         """Reset to joints ``q0`` and run the policy until seated, stopped, or ``max_steps``
-        (``video``: one frame per policy step, simulated robot only)."""
-        cfg = self.env.config
-        steps = max_steps or self.config.max_steps or cfg.episode_length
+        (``video``: one frame per policy step, simulated robot only).
+
+        Any exception on the way, Ctrl-C included, stops the robot first; the exception then
+        propagates with the episode's log up to that point as its ``episode_log`` attribute
+        (outcome ``robot_error`` or ``interrupted``)."""
+        ep = _Episode(self)
+        try:
+            return ep.run(q0, max_steps, video)
+        except BaseException as e:
+            try:
+                self.robot.stop()
+            finally:
+                outcome = "interrupted" if isinstance(e, KeyboardInterrupt) else "robot_error"
+                e.episode_log = ep.log(outcome, f"{type(e).__name__}: {e}")
+            raise
+
+
+class _Episode:
+    """The state of one deployed episode (what its log is built from, also when it is cut short)."""
+
+    def __init__(self, dep: Deployer):
+        self.dep = dep
+        self.logs = {k: [] for k in ("pose", "pose_error", "wrench", "target", "kp_pos", "kp_force", "s", "failsafe",
+                                     "obs", "action", "p_cmd")}
+        self.sent, self.peak_f, self.peak_t, self.success_step = [], 0.0, 0.0, None
+
+    def log(self, outcome: str, fault: str | None) -> EpisodeLog:
+        dep, cfg, logs = self.dep, self.dep.env.config, self.logs
+        n = len(logs["pose"])
+        summary = {"outcome": outcome, "success": outcome == "seated",
+                   "time_to_insert_s": self.success_step * cfg.policy_dt if self.success_step else None, "steps": n,
+                   "peak_force_n": self.peak_f, "peak_torque_nm": self.peak_t,
+                   "ik_refusals": int(sum(1 for c in logs["failsafe"] if c & 1)),
+                   "speed_limited_steps": int(sum(1 for c in logs["failsafe"] if c & 2)),
+                   "fault": fault, "sensor_faults": dict(dep.guard.counts), "overruns": int(dep.robot.overruns)}
+        if n == 0:
+            z = np.zeros((0, 6))
+            arr = {k: z for k in logs}
+            arr.update(failsafe=np.zeros(0, int), obs=np.zeros((0, dep.env.observation_size)),
+                       action=np.zeros((0, dep._space.size)))
+        else:
+            arr = {k: np.stack(v) for k, v in logs.items()}
+        return EpisodeLog(time=np.arange(1, n + 1) * cfg.policy_dt,
+                          q_targets=np.asarray(self.sent) if self.sent else np.zeros((0, 6)), summary=summary, **arr)
+
+    def run(self, q0, max_steps, video) -> EpisodeLog:
+        dep = self.dep
+        cfg = dep.env.config
+        steps = max_steps or dep.config.max_steps or cfg.episode_length
         speed = np.asarray(cfg.failsafe.speed_limit)
         dt = cfg.control_dt
-        robot = self.robot
+        robot = dep.robot
         robot.reset(np.asarray(q0, float))
         q, qd = robot.read_joints()
-        first = self.guard.reset(q, qd, robot.read_wrench(), robot.read_stamp())
+        first = dep.guard.reset(q, qd, robot.read_wrench(), robot.read_stamp())
         if first.stop is not None:  # nothing sensible to start from: stop before any command
             robot.stop()
-            return self._fault_log(first.stop)
+            return self.log("sensor_fault", first.stop)
+        unsafe = robot.safety_fault()
+        if unsafe is not None:
+            robot.stop()
+            return self.log("robot_safety", unsafe)
         q_fk = q.copy()
-        self._kin.qpos[:] = q
-        mujoco.mj_kinematics(self.env.mj_model, self._kin)
         # MuJoCo's sensor is zeroed here in software, as the env does at reset; ur-rtde zeroes the
         # real sensor in Robot.reset (zeroFtSensor), so its readings arrive zeroed.
-        raw = jnp.asarray(self._raw_sensor(first.wrench, q))
+        raw = jnp.asarray(dep._raw_sensor(first.wrench, q))
         calib = env_lib.SensorCalibration.zeroed(raw if robot.wrench_frame == "sensor" else None)
-        kin = self._kinematics(q_fk, q, qd)
-        meas0 = self.env.measure(kin, raw, calib)
+        kin = dep._kinematics(q_fk, q, qd)
+        meas0 = dep.env.measure(kin, raw, calib)
         tick = env_lib.TickState.start(meas0.p, q)
         target = jnp.zeros(6)
-        last_action = jnp.zeros(self._space.size)
-        logs = {k: [] for k in ("pose", "pose_error", "wrench", "target", "kp_pos", "kp_force", "s", "failsafe", "obs",
-                                "action", "p_cmd")}
-        sent, peak_f, peak_t, outcome, success_step, fault = [], 0.0, 0.0, "timeout", None, None
+        last_action = jnp.zeros(dep._space.size)
+        logs, sent = self.logs, self.sent
+        outcome, fault = "timeout", None
         w_mean = meas0.wrench  # the step-mean wrench the observation carries (env.step averages likewise)
         for step in range(steps):
-            obs, action, gains, target, meas = self._policy_step(kin, raw, calib, target, last_action,
-                                                                 jnp.asarray(step, jnp.int32), w_mean)
+            obs, action, gains, target, meas = dep._policy_step(kin, raw, calib, target, last_action,
+                                                                jnp.asarray(step, jnp.int32), w_mean)
             code = 0
             w_sum = np.zeros(6)
             for _ in range(cfg.n_substeps):
-                out = self._tick(kin, raw, tick, gains, target, calib)
+                out = dep._tick(kin, raw, tick, gains, target, calib)
                 q_prev = np.asarray(tick.q_target, float)
                 tick = out.state
                 w = np.asarray(out.wrench)
                 w_sum += w
                 f_n, t_n = float(np.linalg.norm(w[:3])), float(np.linalg.norm(w[3:]))
-                peak_f, peak_t = max(peak_f, f_n), max(peak_t, t_n)
+                self.peak_f, self.peak_t = max(self.peak_f, f_n), max(self.peak_t, t_n)
                 code |= (0 if bool(out.ik_ok) else 1) | (2 if bool(out.jvel_limited) else 0) | (4 if bool(out.violated) else 0)
-                if f_n > self.config.hard_force_limit or t_n > self.config.hard_torque_limit:
+                if f_n > dep.config.hard_force_limit or t_n > dep.config.hard_torque_limit:
                     robot.stop()
                     code |= 8
                     outcome = "hard_limit"
@@ -385,16 +661,22 @@ class Deployer:
                 sent.append(q_cmd)
                 tick = tick.replace(q_target=jnp.asarray(q_cmd))
                 q_fk = q
+                unsafe = robot.safety_fault()
+                if unsafe is not None:
+                    robot.stop()
+                    code |= 256
+                    outcome, fault = "robot_safety", unsafe
+                    break
                 q_read, qd_read = robot.read_joints()
-                chk = self.guard.check(q_read, qd_read, robot.read_wrench(), q_cmd, q_prev, robot.read_stamp())
+                chk = dep.guard.check(q_read, qd_read, robot.read_wrench(), q_cmd, q_prev, robot.read_stamp())
                 code |= chk.code
                 if chk.stop is not None:
                     robot.stop()
                     outcome, fault = "sensor_fault", chk.stop
                     break
                 q, qd = chk.q, chk.qd
-                kin = self._kinematics(q_fk, q, qd)
-                raw = jnp.asarray(self._raw_sensor(chk.wrench, q))
+                kin = dep._kinematics(q_fk, q, qd)
+                raw = jnp.asarray(dep._raw_sensor(chk.wrench, q))
             last_action = action
             w_mean = jnp.asarray(w_sum / cfg.n_substeps, jnp.float32)
             if video is not None and isinstance(robot, MuJoCoRobot):
@@ -404,60 +686,78 @@ class Deployer:
                          ("kp_pos", gains.kp_pos), ("kp_force", gains.kp_force), ("s", gains.s), ("failsafe", code),
                          ("obs", obs), ("action", action), ("p_cmd", tick.ctrl.p_cmd)):
                 logs[k].append(np.asarray(v))
-            if outcome in ("hard_limit", "sensor_fault"):
+            if outcome in ("hard_limit", "sensor_fault", "robot_safety"):
                 break
             if bool(tick.stopped):
                 outcome = "force_failsafe"
                 robot.stop()
                 break
-            tp = self.true_pose()
-            pose_now = tp if tp is not None else np.asarray(self.env.measure(kin, raw, calib).p)
+            tp = dep.true_pose()
+            pose_now = tp if tp is not None else np.asarray(dep.env.measure(kin, raw, calib).p)
             e = np.asarray(env_lib.spatial.pose_error(jnp.zeros(6), jnp.asarray(pose_now)))
             if np.linalg.norm(e[:3]) < cfg.goal_tol_pos and np.linalg.norm(e[3:]) < cfg.goal_tol_rot:
-                outcome, success_step = "seated", step + 1
+                outcome, self.success_step = "seated", step + 1
                 break
-        n = len(logs["pose"])
-        summary = {"outcome": outcome, "success": outcome == "seated",
-                   "time_to_insert_s": success_step * cfg.policy_dt if success_step else None, "steps": n,
-                   "peak_force_n": peak_f, "peak_torque_nm": peak_t,
-                   "ik_refusals": int(sum(1 for c in logs["failsafe"] if c & 1)),
-                   "speed_limited_steps": int(sum(1 for c in logs["failsafe"] if c & 2)),
-                   "fault": fault, "sensor_faults": dict(self.guard.counts)}
-        arr = {k: np.stack(v) if v else np.zeros((0,)) for k, v in logs.items()}
-        return EpisodeLog(time=np.arange(1, n + 1) * cfg.policy_dt, q_targets=np.asarray(sent), summary=summary, **arr)
+        return self.log(outcome, fault)
 
 
 def run_episodes(dep: Deployer, starts: np.ndarray, out: pathlib.Path, max_steps: int | None = None,
                  video: pathlib.Path | None = None, compare: Deployer | None = None, meta: dict | None = None,
                  log=print) -> dict:
     """``deploy run``: one episode per start pose (task frame, reached by IK), each logged to
-    ``out/episode_NNN.npz``; ``out/summary.json`` and ``out/fig8.png`` (the first episode,
-    beside ``compare``'s from the same start if given); ``video`` films the first episode."""
+    ``out/episode_NNN.npz`` and ``out/episode_NNN.txt`` (:meth:`EpisodeLog.report`, printed for
+    every episode that did not seat); ``out/summary.json`` and ``out/fig8.png`` (the first
+    episode, beside ``compare``'s from the same start if given); ``video`` films the first episode.
+
+    The robot is closed (:meth:`Robot.close`) on every way out, errors and Ctrl-C included; an
+    episode cut short by one is logged and reported before the exception propagates."""
     import time
 
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summaries, first = [], None
-    for i, p0 in enumerate(starts):
-        q0 = dep.env.solve_ik_cpu(p0)
-        rec = VideoRecorder(dep.env.mj_model, video) if (video is not None and i == 0) else None
-        t0 = time.perf_counter()
-        ep = dep.run_episode(q0, max_steps, video=rec)
+
+    def record(i, p0, ep, wall):
         ep.save(out / f"episode_{i:03d}.npz")
-        s = {**ep.summary, "episode": i, "start_pose": [float(v) for v in p0], "wall_s": time.perf_counter() - t0}
+        (out / f"episode_{i:03d}.txt").write_text(ep.report(f"episode {i}") + "\n")
+        s = {**ep.summary, "episode": i, "start_pose": [float(v) for v in p0], "wall_s": wall}
         summaries.append(s)
-        first = first or ep
-        t_ins = f"{s['time_to_insert_s']:.2f} s" if s["time_to_insert_s"] else "-"
-        log(f"  episode {i}: {s['outcome']:<14} time to insert {t_ins:>7}  peak force {s['peak_force_n']:.1f} N  "
-            f"peak torque {s['peak_torque_nm']:.2f} N m  ({s['wall_s']:.1f} s wall)")
-        if rec is not None:
-            log(f"  wrote {rec.write()}")
-    cols = [("policy", first)]
-    if compare is not None:
-        cols = [("compared", compare.run_episode(compare.env.solve_ik_cpu(starts[0]), max_steps)), ("policy", first)]
+        return s
+
+    try:
+        for i, p0 in enumerate(starts):
+            q0 = dep.start_joints(p0)
+            rec = VideoRecorder(dep.env.mj_model, video) if (video is not None and i == 0) else None
+            t0 = time.perf_counter()
+            try:
+                ep = dep.run_episode(q0, max_steps, video=rec)
+            except BaseException as e:
+                if getattr(e, "episode_log", None) is not None:
+                    record(i, p0, e.episode_log, time.perf_counter() - t0)
+                    log(e.episode_log.report(f"episode {i}"))
+                    log(f"  logged to {out / f'episode_{i:03d}.txt'}")
+                raise
+            s = record(i, p0, ep, time.perf_counter() - t0)
+            first = first or ep
+            t_ins = f"{s['time_to_insert_s']:.2f} s" if s["time_to_insert_s"] else "-"
+            log(f"  episode {i}: {s['outcome']:<14} time to insert {t_ins:>7}  peak force {s['peak_force_n']:.1f} N  "
+                f"peak torque {s['peak_torque_nm']:.2f} N m  ({s['wall_s']:.1f} s wall)")
+            if not s["success"]:
+                log("\n".join("    " + line for line in ep.report(f"episode {i}").splitlines()[1:]))
+            if rec is not None:
+                log(f"  wrote {rec.write()}")
+        cols = [("policy", first)]
+        if compare is not None:
+            cols = [("compared", compare.run_episode(compare.start_joints(starts[0]), max_steps)), ("policy", first)]
+    finally:
+        dep.robot.close()
+        if compare is not None:
+            compare.robot.close()
+        if summaries:
+            summary = {**(meta or {}), "success_rate": float(np.mean([s["success"] for s in summaries])),
+                       "episodes": summaries}
+            (out / "summary.json").write_text(json.dumps(summary, indent=1))
     plot_policy(out / "fig8.png", cols)
-    summary = {**(meta or {}), "success_rate": float(np.mean([s["success"] for s in summaries])), "episodes": summaries}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
 
 
