@@ -17,6 +17,7 @@ Commands (``hybrid-assembly GROUP COMMAND --help`` for the flags of each)::
     hybrid-assembly sweep          a grid of training runs from a JSON file, resumable, one results table
     hybrid-assembly deploy run     replay a bundle on the UR3e (CPU MuJoCo or ur-rtde): logs, summary, Fig. 8
     hybrid-assembly deploy eval    sim-to-sim: the same starts in MJX and the CPU wrapper, one table
+    hybrid-assembly deploy stress  bundles under conditions harder than training (table of success, time, force)
     hybrid-assembly deploy plot    Fig. 8 from saved episode logs, side by side
     hybrid-assembly experiment result1   Result 1: P-9/14/19/24, CL vs vanilla RL, learning curves
     hybrid-assembly experiment result2   Result 2: HGCIL/GCBC/BC/recorded + SAC, learning curves
@@ -515,6 +516,24 @@ class DeployRun:
 
 
 @dataclasses.dataclass(frozen=True)
+class DeployStress:
+    """Bundles under conditions harder than training: wider starts, tighter clearance, a shifted fixture, a drifting sensor."""
+
+    bundles: tuple[pathlib.Path, ...] = (ASSETS_DIR / "bundles" / "hgcil_sac_p14",)
+    """Bundle folders, each run under every condition (label: the folder's name)."""
+    episodes: int = 8
+    """Episodes per bundle and condition (the same start poses for every bundle)."""
+    conditions: tuple[str, ...] = ()
+    """Conditions to run (default all: nominal, wide_starts, tight_clearance, shifted_fixture, biased_sensor)."""
+    seed: int = 0
+    """Seed of the start poses."""
+    max_steps: int | None = None
+    """Policy steps per episode (default: the bundle's episode length)."""
+    out: pathlib.Path = pathlib.Path("runs/deploy_stress")
+    """Folder for stress.md, stress.csv and the episode logs and reports."""
+
+
+@dataclasses.dataclass(frozen=True)
 class DeployEval:
     """Sim-to-sim check: the same start poses in the MJX env and the CPU wrapper, one table."""
 
@@ -570,6 +589,33 @@ def cmd_deploy_run(a: DeployRun) -> int:
         print(f"error: {e} (the robot was stopped and closed; logs so far in {out})", file=sys.stderr)
         return 1
     print(f"success {summary['success_rate']:.0%}; wrote {out}/episode_*.npz, summary.json and fig8.png")
+    return 0
+
+
+def cmd_deploy_stress(a: DeployStress) -> int:
+    from hybrid_assembly.deployment import bundle, stress
+
+    known = {c.name: c for c in stress.CONDITIONS}
+    unknown = [c for c in a.conditions if c not in known]
+    if unknown:
+        print(f"error: unknown condition(s) {unknown}; choose from {list(known)}", file=sys.stderr)
+        return 2
+    if a.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    labels = [p.resolve().name if p.resolve().name != "bundle" else p.resolve().parent.name for p in a.bundles]
+    if len(set(labels)) != len(labels):
+        print(f"error: bundles need distinct folder names, got {labels}", file=sys.stderr)
+        return 2
+    try:
+        bundles = {lab: bundle.load(p) for lab, p in zip(labels, a.bundles)}
+    except bundle.BundleError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    conds = tuple(known[c] for c in a.conditions) or stress.CONDITIONS
+    table = stress.run(bundles, a.episodes, a.out, conditions=conds, seed=a.seed, max_steps=a.max_steps)
+    print(stress.markdown(table))
+    print(f"wrote {a.out / 'stress.md'}, {a.out / 'stress.csv'} and the episode logs under {a.out}")
     return 0
 
 
@@ -808,6 +854,7 @@ COMMANDS = {
     ("skill", "eval"): (SkillEval, cmd_skill_eval),
     ("deploy", "run"): (DeployRun, cmd_deploy_run),
     ("deploy", "eval"): (DeployEval, cmd_deploy_eval),
+    ("deploy", "stress"): (DeployStress, cmd_deploy_stress),
     ("deploy", "plot"): (DeployPlot, cmd_deploy_plot),
     ("experiment", "result1"): (ExperimentResult1, cmd_experiment_result1),
     ("experiment", "result2"): (ExperimentResult2, cmd_experiment_result2),

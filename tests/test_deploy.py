@@ -454,3 +454,36 @@ def test_video_off_screen(deployer, tmp_path):
     assert frames.std() > 5.0  # a rendered scene, not a blank image
     with pytest.raises(ValueError, match=".gif or .mp4"):
         deploy.VideoRecorder(deployer.env.mj_model, tmp_path / "v.avi")
+
+
+def test_deploy_stress_conditions_change_the_world_not_the_belief(tiny_bundle, tmp_path, capsys):
+    """Each harder condition changes the simulated cell in its one way (and nothing the policy
+    sees of the bundle); `deploy stress` writes the table, the CSV and the episode reports."""
+    from hybrid_assembly.deployment import stress
+
+    path, b = tiny_bundle
+    conds = {c.name: c for c in stress.CONDITIONS}
+    nominal = stress.world_for(b, conds["nominal"]).model
+    fid = nominal.body("fixture").id
+    shifted = stress.world_for(b, conds["shifted_fixture"]).model
+    np.testing.assert_allclose(shifted.body_pos[fid] - nominal.body_pos[fid], [0.002, 0, 0])
+    tight = stress.world_for(b, conds["tight_clearance"]).model
+    assert not np.allclose(tight.geom_size, nominal.geom_size) or not np.allclose(tight.geom_pos, nominal.geom_pos)
+    drift = stress.world_for(b, conds["biased_sensor"])
+    drift.reset(deploy.Deployer(b).start_joints(np.asarray(b.env_config.start_pose)))
+    first, second = drift.read_wrench(), drift.read_wrench()
+    np.testing.assert_allclose(second - first, [0, 0, 3.0, 0, 0.1, 0])  # the zeroing reading is clean
+    wide = stress.start_poses(b.env_config, conds["wide_starts"], 200, 0)
+    half = np.asarray(b.env_config.start_range)
+    dev = np.abs(wide - np.asarray(b.env_config.start_pose))
+    assert np.all(dev <= 1.5 * half + 1e-12) and np.any(dev[:, 0] > half[0])
+    out = tmp_path / "stress"
+    assert cli.main(["deploy", "stress", "--bundles", str(path), "--episodes", "1", "--max-steps", "2",
+                     "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert all(name in text for name in conds) and "| policy | condition |" in text
+    rows = (out / "stress.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(conds)
+    assert (out / path.name / "biased_sensor" / "episode_000.txt").exists()
+    assert cli.main(["deploy", "stress", "--bundles", str(path), "--conditions", "underwater"]) == 2
+    assert "unknown condition" in capsys.readouterr().err
