@@ -162,21 +162,28 @@ class _FakeRTDE:
         return self.k * 0.002
 
 
-def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
-    b = tiny_bundle[1]
+def _recorded_stream(b, p0, steps=4):
+    """A short MuJoCo episode from task pose ``p0`` and what the UR would report along it (the
+    zeroed external wrench on the TCP in the base frame): ``(deployer, q0, log, q, qd, tcp)``."""
     sim = deploy.Deployer(b)
     rec = _RecordingMuJoCo(sim.env.mj_model)
     sim.robot = rec
-    q0 = sim.env.solve_ik_cpu(np.asarray(sim.env.config.start_pose) + np.array([0.002, 0, 0.003, 0, 0.02, 0]))
-    ref = sim.run_episode(q0, max_steps=4)
-    # What the UR reports: the zeroed external wrench on the TCP in the base frame.
+    q0 = sim.start_joints(p0)
+    ref = sim.run_episode(q0, max_steps=steps)
     zero = rec.raw[0]
     tcp = []
     for q, raw in zip(rec.q, rec.raw):
         r = sim.flange_rotation(q)
         z = raw - zero
         tcp.append(np.concatenate([-(r @ z[:3]), -(r @ z[3:])]))
-    fake = _FakeRTDE(rec.q, rec.qd, tcp)
+    return sim, q0, ref, rec.q, rec.qd, tcp
+
+
+def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
+    b = tiny_bundle[1]
+    p0 = np.asarray(b.env_config.start_pose) + np.array([0.002, 0, 0.003, 0, 0.02, 0])
+    sim, q0, ref, q, qd, tcp = _recorded_stream(b, p0)
+    fake = _FakeRTDE(q, qd, tcp)
     ur = deploy.URRtdeRobot(control=fake, receive=fake)
     got = deploy.Deployer(b, ur).run_episode(q0, max_steps=4)
     servo = [c for c in fake.calls if c[0] == "servoJ"]
@@ -193,29 +200,13 @@ def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
     assert fake.calls[-4:] == [("servoStop",), ("stopScript",), ("disconnect",), ("disconnect",)]
 
 
-def _recorded_stream(b, steps=4):
-    """A short MuJoCo episode and what the UR would report along it (for the fake RTDE)."""
-    sim = deploy.Deployer(b)
-    rec = _RecordingMuJoCo(sim.env.mj_model)
-    sim.robot = rec
-    p0 = np.asarray(sim.env.config.start_pose)
-    q0 = sim.start_joints(p0)
-    sim.run_episode(q0, max_steps=steps)
-    zero = rec.raw[0]
-    tcp = []
-    for q, raw in zip(rec.q, rec.raw):
-        r = sim.flange_rotation(q)
-        z = raw - zero
-        tcp.append(np.concatenate([-(r @ z[:3]), -(r @ z[3:])]))
-    return sim, p0, rec.q, rec.qd, tcp
-
-
 def test_ur_rtde_safety_habits(tiny_bundle, tmp_path):
     """TCP and payload from the grasp; the robot's protective stop, repeated control-cycle
     overruns, an interface error and Ctrl-C mid-episode each stop the arm, and every way out of
     a session ends in servoStop, stopScript and disconnect, with a readable log on disk."""
     b = tiny_bundle[1]
-    sim, p0, q, qd, tcp = _recorded_stream(b)
+    p0 = np.asarray(b.env_config.start_pose)
+    sim, _, _, q, qd, tcp = _recorded_stream(b, p0)
     tool = sim.tool
     # The part frame sits below the flange by the tool length; the payload is the part.
     assert tool.payload_kg == pytest.approx(b.env_config.scene.part_mass)

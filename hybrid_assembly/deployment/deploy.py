@@ -124,7 +124,7 @@ class Robot(abc.ABC):
         interface gives none (then dropouts cannot be told from a steady state)."""
         return None
 
-    def configure(self, tool: ToolSetup) -> None:
+    def configure(self, tool: ToolSetup) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Tell the robot what it carries (TCP and payload) before the first episode; the
         simulated robot's model already has them."""
 
