@@ -46,6 +46,11 @@ def test_randomisation_changes_the_model():
     part = env.mj_model.body("part").id
     assert np.abs(np.asarray(sys_v.body_pos[:, part]) - env.mj_model.body_pos[part]).max() <= 0.0005 + 1e-7
     assert in_axes.geom_pos == 0 and in_axes.pair_friction == 0 and in_axes.body_mass is None
+    # Servo stiffness: kp scaled by one factor per env in [0.8, 1.2], in the gain and the bias alike.
+    g = np.asarray(sys_v.actuator_gainprm[:, :, 0]) / env.mj_model.actuator_gainprm[:, 0]
+    np.testing.assert_allclose(np.asarray(sys_v.actuator_biasprm[:, :, 1]) / env.mj_model.actuator_biasprm[:, 1], g,
+                               rtol=1e-6)
+    assert (g >= 0.8 - 1e-6).all() and (g <= 1.2 + 1e-6).all() and g[:, 0].std() > 0 and np.ptp(g, axis=1).max() < 1e-6
 
 
 def _slot_starts(wrapped, n, steps):

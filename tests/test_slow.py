@@ -35,3 +35,20 @@ def test_shipped_bundle_inserts_in_mjx_and_on_the_cpu_wrapper(tmp_path):
     for sim in ("mjx", "cpu_mujoco"):
         assert s[sim]["success_rate"] >= 0.9, s
         assert s[sim]["max_peak_force_n"] < 30.0, s
+
+
+@pytest.mark.slow
+def test_training_with_domain_randomisation_is_recorded_in_the_bundle(tmp_path):
+    """A tiny run with domain randomisation trains end to end; its bundle says how it was randomised."""
+    import numpy as np
+
+    from hybrid_assembly.deployment import bundle
+    from hybrid_assembly.learning import runs, train
+
+    cfg = train.make_config("tiny", {"domain_randomization": True, "randomization.friction": (0.25, 0.45)})
+    res = runs.start(cfg, tmp_path / "dr", log=lambda s: None)
+    assert np.all(np.isfinite([r["train_return"] for r in res.history if not np.isnan(r["train_return"])]))
+    out = bundle.export_run(tmp_path / "dr", tmp_path / "b", log=lambda s: None)
+    prov = json.loads((out / "bundle.json").read_text())["provenance"]
+    assert prov["domain_randomization"]["friction"] == [0.25, 0.45]
+    assert prov["train_config"]["domain_randomization"] is True

@@ -377,15 +377,22 @@ print("RESULT" + json.dumps({{"devices": len(leaf.sharding.device_set), "mesh": 
 def test_consecutive_episodes_of_a_slot_start_differently(full_run):
     """Finished envs restart from fresh resets (new start pose, new sensor-noise key): the
     sensor zero taken at reset, which depends on the start's orientation, differs between
-    consecutive episodes of every slot."""
+    consecutive episodes of every slot. And ``deterministic_envs`` of them act with
+    ``tanh(mean)``, the others with samples, all into the replay."""
     run_dir, _ = full_run
-    cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"))
+    cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"), deterministic_envs=2)
     pol, _ = train.trajectory_level(cfg, None, log=lambda s: None)
     tr = runs.get_trainer(cfg, pol, None)
     ts = tr.init(0)
+    first = jax.device_get(ts)
+    expected = np.asarray(train.policy_of(cfg, jax.tree.map(lambda x: x[0], first)).act(first.env_state.obs[0]))
     records = []
-    for _ in range(7):  # 28 steps of 12-step episodes: every slot restarts twice
+    for i in range(7):  # 28 steps of 12-step episodes: every slot restarts twice
         ts, _ = tr.epoch(ts)
+        if i == 0:  # the first step's actions, before any update or statistics change
+            acted = np.asarray(ts.buffer.data.action)[0, :cfg.num_envs]
+            np.testing.assert_allclose(acted[:2], expected[:2], atol=1e-6)
+            assert np.abs(acted[2:] - expected[2:]).max() > 1e-3
         ps = ts.env_state.pipeline_state
         records.append((np.asarray(ps.step)[0], np.asarray(ps.calib.zero)[0]))
     restarts = 0
@@ -394,3 +401,27 @@ def test_consecutive_episodes_of_a_slot_start_differently(full_run):
         restarts += int(new.sum())
         assert (np.abs(z1[new] - z0[new]).max(axis=-1) > 1e-6).all()
     assert restarts >= 2 * cfg.num_envs
+
+
+def test_domain_randomisation_gives_each_training_slot_its_own_cell(full_run):
+    """With ``domain_randomization`` the training envs step on per-slot randomised models
+    (and draw a per-episode F/T offset); the env's own model is put back after tracing, and
+    evaluation keeps the nominal cell."""
+    run_dir, _ = full_run
+    cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"), domain_randomization=True)
+    pol, _ = train.trajectory_level(cfg, None, log=lambda s: None)
+    genv = train.build_env(cfg, pol, None)
+    sys0 = genv.unwrapped.sys
+    t_reset, t_step = train.randomized_vmaps(cfg, genv)
+    keys = jax.random.split(jax.random.PRNGKey(0), cfg.num_envs)
+    a = jnp.zeros((cfg.num_envs, genv.action_size))
+    s_dr = jax.jit(lambda k: t_step(t_reset(k), a))(keys)
+    s_nom = jax.jit(lambda k: jax.vmap(genv.step)(jax.vmap(genv.reset)(k), a))(keys)
+    assert genv.unwrapped.sys is sys0
+    bias = np.asarray(s_dr.pipeline_state.calib.bias)
+    lim = np.repeat(cfg.randomization.ft_bias, 3)
+    assert np.all(np.abs(bias) <= lim + 1e-7) and np.abs(bias).max() > 0
+    assert np.abs(np.asarray(s_nom.pipeline_state.calib.bias)).max() == 0
+    # Same keys, same actions: the randomised cells move the arm differently, slot by slot.
+    dq = np.abs(np.asarray(s_dr.pipeline_state.data.qpos) - np.asarray(s_nom.pipeline_state.data.qpos)).max(axis=1)
+    assert (dq > 1e-7).all()

@@ -8,11 +8,13 @@ randomization_fn=...)`` or ``DomainRandomizationVmapWrapper``:
   would build them: their corners are linear in the clearance),
 * friction of every part-fixture pair,
 * grasp: L's pose in the hand (position offset and a tilt about the part's y axis); the
-  robot keeps believing the nominal grasp, so this is an unobserved error.
+  robot keeps believing the nominal grasp, so this is an unobserved error,
+* servo gain: the joints' position-servo stiffness ``kp`` scaled (the arm follows its targets
+  more or less tightly than modelled).
 
 The F/T sensor's noise and offset are per-reading and per-episode quantities, not model
 fields: set ``ft_noise_std`` and ``ft_bias_range`` in the env config and every reset samples
-them.
+them (training's ``domain_randomization`` sets the bias range from :attr:`RandomizationConfig.ft_bias`).
 """
 
 from __future__ import annotations
@@ -38,6 +40,11 @@ class RandomizationConfig:
     """Half-width of the grasp position offset per axis [m]."""
     grasp_tilt: float = float(np.deg2rad(1.0))
     """Half-width of the grasp tilt about the part's y axis [rad]."""
+    servo_gain: tuple[float, float] = (0.8, 1.2)
+    """Range of the multiplier on the joint servos' stiffness ``kp``."""
+    ft_bias: tuple[float, float] = (0.5, 0.02)
+    """Half-width of the per-episode F/T offset after zeroing (force [N], torque [N m]), which
+    training with domain randomisation puts into the env's ``ft_bias_range``."""
 
 
 def _quat_mul(a, b):
@@ -65,11 +72,14 @@ def make_randomization_fn(mj_model: mujoco.MjModel, scene_cfg: scene_lib.SceneCo
     _, pos1, size1 = _fixture_geometry(mj_model, scene_cfg, lo_c + 1e-3)
     dpos, dsize = (pos1 - pos0) / 1e-3, (size1 - size0) / 1e-3  # exact: corners are linear in c
     part_body = mj_model.body("part").id
+    lo_g, hi_g = cfg.servo_gain
+    if not 0 < lo_g <= hi_g:
+        raise ValueError(f"servo gain range must satisfy 0 < lo <= hi, got {cfg.servo_gain}")
 
     def randomize(sys, rng):
         @jax.vmap
         def one(key):
-            k_c, k_f, k_gp, k_gt = jax.random.split(key, 4)
+            k_c, k_f, k_gp, k_gt, k_s = jax.random.split(key, 5)
             c = jax.random.uniform(k_c, minval=lo_c, maxval=hi_c)
             geom_pos = sys.geom_pos.at[ids].set(pos0 + (c - lo_c) * dpos)
             geom_size = sys.geom_size.at[ids].set(size0 + (c - lo_c) * dsize)
@@ -81,11 +91,16 @@ def make_randomization_fn(mj_model: mujoco.MjModel, scene_cfg: scene_lib.SceneCo
             # The part's y axis is the flange's x axis: tilt about it, in the part's own frame.
             q_tilt = jnp.array([jnp.cos(tilt / 2), 0.0, jnp.sin(tilt / 2), 0.0])
             body_quat = sys.body_quat.at[part_body].set(_quat_mul(sys.body_quat[part_body], q_tilt))
-            return geom_pos, geom_size, pair_friction, body_pos, body_quat, c, mu
+            # Position servos: force = kp * ctrl - kp * q - kv * qd (gainprm[0] = kp, biasprm[1] = -kp).
+            g = jax.random.uniform(k_s, minval=lo_g, maxval=hi_g)
+            gainprm = sys.actuator_gainprm.at[:, 0].multiply(g)
+            biasprm = sys.actuator_biasprm.at[:, 1].multiply(g)
+            return geom_pos, geom_size, pair_friction, body_pos, body_quat, gainprm, biasprm
 
-        geom_pos, geom_size, pair_friction, body_pos, body_quat, _, _ = one(rng)
+        geom_pos, geom_size, pair_friction, body_pos, body_quat, gainprm, biasprm = one(rng)
         fields = {"geom_pos": geom_pos, "geom_size": geom_size, "pair_friction": pair_friction,
-                  "body_pos": body_pos, "body_quat": body_quat}
+                  "body_pos": body_pos, "body_quat": body_quat, "actuator_gainprm": gainprm,
+                  "actuator_biasprm": biasprm}
         in_axes = jax.tree.map(lambda _: None, sys)
         in_axes = in_axes.tree_replace({k: 0 for k in fields})
         sys_v = sys.tree_replace(fields)

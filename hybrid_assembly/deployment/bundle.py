@@ -238,6 +238,7 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
           provenance={"run_dir": str(run_dir), "epoch": int(latest), "seed": seed,
                       "env_steps": env_steps, "train_command": run_meta.get("command", {}),
                       "train_config": configs.to_dict(cfg), "environment": run_meta.get("environment", {}),
+                      "domain_randomization": configs.to_dict(cfg.randomization) if cfg.domain_randomization else None,
                       "last_eval": ev})
     log(f"exported seed {seed} of {run_dir} (epoch {latest}) to {out}")
     return out

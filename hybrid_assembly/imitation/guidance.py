@@ -131,6 +131,11 @@ class GuidedEnv(brax_base.Wrapper):
             lead = float(lead_factor(env, 1.0, lead_pd)) if TABLE[framework].led else 1.0
         self._lead = float(lead)
 
+    def around(self, env: env_lib.LInsertion) -> GuidedEnv:
+        """The same trajectory level (framework, skill, reference, n, lead) around another env."""
+        return GuidedEnv(env, self._framework, policy=self._policy, reference=self._reference, subgoal_every=self._n,
+                         lead=self._lead)
+
     @property
     def framework(self) -> str:
         return self._framework

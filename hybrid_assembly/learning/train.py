@@ -35,6 +35,7 @@ from jax.sharding import PartitionSpec as P
 
 from hybrid_assembly import envs, paths
 from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.l_insertion import randomize
 from hybrid_assembly.imitation import demos_io, guidance, skill
 from hybrid_assembly.learning import replay, sac
 from hybrid_assembly.learning.policy import Policy, RunningStats
@@ -86,10 +87,20 @@ class TrainConfig:
     random_warmup: bool = False
     """Act uniformly at random until ``learning_starts`` (else with the initial policy, whose
     samples already spread over the action box)."""
+    deterministic_envs: int = 0
+    """Envs (of ``num_envs``) that act with the deterministic policy ``tanh(mean)`` instead of a
+    sample; their transitions enter the replay like the others (SAC is off-policy), so the
+    critics also learn the returns of the policy that evaluation and deployment run."""
     replay_capacity: int = 100_000
     """Replay slots per seed."""
     normalize_obs: bool = True
     """Running mean/std normalisation of observations for actor and critics."""
+    domain_randomization: bool = False
+    """Train each env slot on its own randomised cell (``randomization``: clearance, friction,
+    grasp offset and tilt, servo stiffness, per slot for the whole run, the same draws for every
+    seed; plus a per-episode F/T offset). Evaluation stays on the nominal cell."""
+    randomization: randomize.RandomizationConfig = randomize.RandomizationConfig()
+    """Ranges of the domain randomisation (used when ``domain_randomization`` is on)."""
     eval_every: int = dataclasses.field(default=10, metadata=_LOOP)
     """Epochs between evaluations (and the last epoch always)."""
     eval_envs: int = 8
@@ -115,6 +126,8 @@ class TrainConfig:
                 raise ValueError(f"{f} must be >= 1, got {getattr(self, f)}")
         if self.learning_starts < 0:
             raise ValueError("learning_starts must be >= 0")
+        if not 0 <= self.deterministic_envs <= self.num_envs:
+            raise ValueError(f"deterministic_envs must be in [0, num_envs={self.num_envs}], got {self.deterministic_envs}")
         if self.replay_capacity < self.num_envs:
             raise ValueError(f"replay_capacity ({self.replay_capacity}) must hold one step of {self.num_envs} envs")
 
@@ -201,6 +214,37 @@ def eval_keys(seed, n: int) -> jax.Array:
     return jax.random.split(jax.random.PRNGKey(seed + 1_000_003), n)
 
 
+def training_env_config(cfg: TrainConfig) -> env_lib.LInsertionConfig:
+    """The env config training acts in: ``cfg.env``, with the F/T offset range of the domain
+    randomisation when it is on (evaluation uses ``cfg.env`` itself)."""
+    if not cfg.domain_randomization:
+        return cfg.env
+    return dataclasses.replace(cfg.env, ft_bias_range=tuple(cfg.randomization.ft_bias))
+
+
+def randomized_vmaps(cfg: TrainConfig, genv: guidance.GuidedEnv):
+    """``(v_reset, v_step)`` over the ``num_envs`` slots, each slot on its own randomised model
+    (:mod:`hybrid_assembly.envs.l_insertion.randomize`, keys from ``cfg.seed``): the base env's
+    ``sys`` is swapped for the slot's while its reset or step is traced, and put back after.
+    The env is ``genv``'s trajectory level around :func:`training_env_config`'s env."""
+    genv = genv.around(envs.load("l_insertion", config=training_env_config(cfg)))
+    base = genv.unwrapped
+    fn = randomize.make_randomization_fn(base.mj_model, cfg.env.scene, cfg.randomization)
+    sys_v, in_axes = fn(base.sys, jax.random.split(jax.random.PRNGKey(cfg.seed + 2_000_003), cfg.num_envs))
+
+    def on(sys, f, *args):
+        old = base.sys
+        base.sys = sys
+        try:
+            return f(*args)
+        finally:
+            base.sys = old
+
+    v_reset = jax.vmap(lambda sys, k: on(sys, genv.reset, k), in_axes=(in_axes, 0))
+    v_step = jax.vmap(lambda sys, s, a: on(sys, genv.step, s, a), in_axes=(in_axes, 0, 0))
+    return (lambda keys: v_reset(sys_v, keys)), (lambda s, a: v_step(sys_v, s, a))
+
+
 def build_env(cfg: TrainConfig, policy: skill.SkillPolicy | None, reference: np.ndarray | None) -> guidance.GuidedEnv:
     base = envs.load("l_insertion", config=cfg.env)
     return guidance.GuidedEnv(base, cfg.framework, policy=policy, reference=reference, subgoal_every=cfg.subgoal_every)
@@ -237,14 +281,18 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
     n, act_size = cfg.num_envs, genv.action_size
     obs_size = genv.observation_size
     scfg = cfg.sac
-    v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
+    v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)  # evaluation: the nominal cell
+    if cfg.domain_randomization:
+        t_reset, t_step = randomized_vmaps(cfg, genv)
+    else:
+        t_reset, t_step = v_reset, v_step
     ep_len = cfg.env.episode_length
 
     def init_one(seed):
         key = jax.random.PRNGKey(seed)
         k_sac, k_env, k_run = jax.random.split(key, 3)
         example = Transition(jnp.zeros(obs_size), jnp.zeros(act_size), jnp.zeros(()), jnp.zeros(()), jnp.zeros(obs_size))
-        env_state = v_reset(jax.random.split(k_env, n))
+        env_state = t_reset(jax.random.split(k_env, n))
         return TrainState(
             sac=sac.init(k_sac, obs_size, act_size, scfg),
             buffer=replay.init(cfg.replay_capacity, example),
@@ -269,10 +317,14 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
     def train_step(ts: TrainState, pool):
         key, k_act, k_rand, k_upd = jax.random.split(ts.key, 4)
         obs = ts.env_state.obs
-        a_pol = policy_of(cfg, ts).act(obs, k_act, deterministic=False)
+        pol_now = policy_of(cfg, ts)
+        a_pol = pol_now.act(obs, k_act, deterministic=False)
+        if cfg.deterministic_envs:
+            det = jnp.arange(n)[:, None] < cfg.deterministic_envs
+            a_pol = jnp.where(det, pol_now.act(obs), a_pol)
         a_rand = jax.random.uniform(k_rand, (n, act_size), minval=-1.0, maxval=1.0)
         action = jnp.where(cfg.random_warmup & (ts.env_steps < cfg.learning_starts), a_rand, a_pol)
-        nxt = v_step(ts.env_state, action)
+        nxt = t_step(ts.env_state, action)
         m = nxt.metrics
         terminal = (m["success"] > 0) | nxt.pipeline_state.tick.stopped | (m["nan"] > 0)
         tr = Transition(obs=obs, action=action, reward=nxt.reward, discount=1.0 - terminal.astype(jnp.float32),
@@ -303,7 +355,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
 
     def epoch_one(ts: TrainState):
         key, k_pool = jax.random.split(ts.key)
-        pool = v_reset(jax.random.split(k_pool, n))
+        pool = t_reset(jax.random.split(k_pool, n))
         ts = ts.replace(key=key)
         ts, (losses, ep, learned) = jax.lax.scan(lambda c, _: train_step(c, pool), ts, None,
                                                  length=cfg.steps_per_epoch)
