@@ -70,3 +70,27 @@ def test_hgcil_sets_subgoals_every_n_steps_and_reaches_the_goal(hgcil, demo_spli
     assert set(change) <= {50, 100} and len(change) >= 1  # new sub-goals only at multiples of n
     score = np.asarray(log["score"])
     assert (score[:, -1] > score[:, 0]).all()  # moving towards the goal
+
+
+def test_next_pose_methods_drop_the_dwells_of_the_demos():
+    """A dwelling sample's next pose is itself (a fixed point for GCBC/BC); the dwells go, the
+    moving samples, the first and the last stay; HGCIL keeps every sample."""
+    import numpy as np
+
+    from hybrid_assembly.imitation import demos_io
+
+    move = np.linspace(0, 0.01, 11)  # 1 mm steps along x
+    pose = np.zeros((11 + 5 + 3, 6))
+    pose[:11, 0] = move
+    pose[11:16, 0] = 0.01 + np.array([1e-6, -2e-6, 3e-6, 0.0, 1e-6])  # a dwell with 3 um jitter
+    pose[16:, 0] = 0.01 + np.array([0.001, 0.002, 0.002])
+    pose[16:, 4] = np.array([0.0, 0.0, 0.01])  # the last step only rotates
+    kept = skill.drop_dwells(pose, 5e-5, 5e-4)
+    np.testing.assert_array_equal(kept[:, 0], np.r_[move, 0.011, 0.012, 0.012])
+    assert kept[-1, 4] == 0.01 and len(kept) == 14
+    demo = demos_io.Demo(time=np.arange(len(pose)) * 0.05, pose=pose, source="user", name="dwell")
+    for method, n in (("gcbc", 14), ("bc", 14), ("hgcil", len(pose))):
+        _, lengths = skill.prepare([demo], 0.05, skill.SkillConfig(method=method))
+        assert int(lengths[0]) + 1 == n, method
+    _, lengths = skill.prepare([demo], 0.05, skill.SkillConfig(method="gcbc", drop_dwells=False))
+    assert int(lengths[0]) + 1 == len(pose)

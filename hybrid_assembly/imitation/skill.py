@@ -76,6 +76,14 @@ class SkillConfig:
     """Fixed validation samples drawn from the held-out demonstrations."""
     seed: int = 0
     """Initialisation, dropout and sampling seed."""
+    drop_dwells: bool = True
+    """For the next-pose methods (gcbc, bc): drop the samples where a demonstration dwells
+    (:func:`drop_dwells`) before relabeling. A dwelling sample's next pose is the pose itself,
+    a fixed point that a policy imitating next poses stalls on; HGCIL's sub-goals lie W_m ahead
+    and keep every sample."""
+    dwell_tol: tuple[float, float] = (5e-5, 5e-4)
+    """A sample dwells while it is within this distance (position [m], rotation [rad]) of the
+    last kept one: half the demonstrations' mean step at 20 Hz."""
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -153,11 +161,29 @@ class TrainState:
     step: jnp.ndarray
 
 
-def prepare(demos: Sequence[demos_io.Demo], dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Resample demos to ``dt`` and pad them into ``(poses [N, T_max+1, 6], lengths [N])``."""
+def drop_dwells(pose: np.ndarray, tol_pos: float, tol_rot: float) -> np.ndarray:
+    """The samples of a ``[T, 6]`` pose trajectory that move: each kept sample is more than
+    ``tol_pos`` (position) or ``tol_rot`` (rotation) from the last kept one; the first and the
+    last sample are always kept."""
+    pose = np.asarray(pose)
+    keep, last = [0], pose[0]
+    for i in range(1, len(pose) - 1):
+        if (np.linalg.norm(pose[i, :3] - last[:3]) > tol_pos) or (np.linalg.norm(pose[i, 3:] - last[3:]) > tol_rot):
+            keep.append(i)
+            last = pose[i]
+    keep.append(len(pose) - 1)
+    return pose[np.asarray(keep)]
+
+
+def prepare(demos: Sequence[demos_io.Demo], dt: float, cfg: SkillConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Resample demos to ``dt`` and pad them into ``(poses [N, T_max+1, 6], lengths [N])``;
+    with ``cfg`` of a next-pose method, its dwells are dropped first (:attr:`SkillConfig.drop_dwells`)."""
     if not demos:
         raise ValueError("no demonstrations given")
-    return relabel.pad_trajectories([demos_io.resample(d, dt).pose for d in demos])
+    trajs = [demos_io.resample(d, dt).pose for d in demos]
+    if cfg is not None and cfg.drop_dwells and cfg.method != "hgcil":
+        trajs = [drop_dwells(t, *cfg.dwell_tol) for t in trajs]
+    return relabel.pad_trajectories(trajs)
 
 
 def split_demos(demos: Sequence[demos_io.Demo]) -> tuple[list, list]:
@@ -169,7 +195,7 @@ def split_demos(demos: Sequence[demos_io.Demo]) -> tuple[list, list]:
 
 def train(cfg: SkillConfig, train_demos, val_demos, log: Callable[[str], None] = print) -> tuple[SkillPolicy, dict]:
     """Train a skill policy; returns the best (lowest validation loss) policy and the history."""
-    poses, lengths = prepare(train_demos, cfg.policy_dt)
+    poses, lengths = prepare(train_demos, cfg.policy_dt, cfg)
     sample = relabel.make_method_sampler(cfg.method, lengths, cfg.ws_frac, cfg.wm_frac)
     poses = jnp.asarray(poses)
     key = jax.random.PRNGKey(cfg.seed)
@@ -185,7 +211,7 @@ def train(cfg: SkillConfig, train_demos, val_demos, log: Callable[[str], None] =
     # seat, outside the success tolerance.
     out = Normalizer(mean=jnp.mean(y_big, 0), std=jnp.maximum(jnp.std(y_big, 0), cfg.std_floor))
     if val_demos:
-        vposes, vlengths = prepare(val_demos, cfg.policy_dt)
+        vposes, vlengths = prepare(val_demos, cfg.policy_dt, cfg)
         vx, vy = relabel.make_method_sampler(cfg.method, vlengths, cfg.ws_frac, cfg.wm_frac)(
             k_val, jnp.asarray(vposes), cfg.val_samples)
     else:
