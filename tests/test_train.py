@@ -377,22 +377,15 @@ print("RESULT" + json.dumps({{"devices": len(leaf.sharding.device_set), "mesh": 
 def test_consecutive_episodes_of_a_slot_start_differently(full_run):
     """Finished envs restart from fresh resets (new start pose, new sensor-noise key): the
     sensor zero taken at reset, which depends on the start's orientation, differs between
-    consecutive episodes of every slot. And ``deterministic_envs`` of them act with
-    ``tanh(mean)``, the others with samples, all into the replay."""
+    consecutive episodes of every slot."""
     run_dir, _ = full_run
-    cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"), deterministic_envs=2)
+    cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"))
     pol, _ = train.trajectory_level(cfg, None, log=lambda s: None)
     tr = runs.get_trainer(cfg, pol, None)
     ts = tr.init(0)
-    first = jax.device_get(ts)
-    expected = np.asarray(train.policy_of(cfg, jax.tree.map(lambda x: x[0], first)).act(first.env_state.obs[0]))
     records = []
-    for i in range(7):  # 28 steps of 12-step episodes: every slot restarts twice
+    for _ in range(7):  # 28 steps of 12-step episodes: every slot restarts twice
         ts, _ = tr.epoch(ts)
-        if i == 0:  # the first step's actions, before any update or statistics change
-            acted = np.asarray(ts.buffer.data.action)[0, :cfg.num_envs]
-            np.testing.assert_allclose(acted[:2], expected[:2], atol=1e-6)
-            assert np.abs(acted[2:] - expected[2:]).max() > 1e-3
         ps = ts.env_state.pipeline_state
         records.append((np.asarray(ps.step)[0], np.asarray(ps.calib.zero)[0]))
     restarts = 0
@@ -425,3 +418,24 @@ def test_domain_randomisation_gives_each_training_slot_its_own_cell(full_run):
     # Same keys, same actions: the randomised cells move the arm differently, slot by slot.
     dq = np.abs(np.asarray(s_dr.pipeline_state.data.qpos) - np.asarray(s_nom.pipeline_state.data.qpos)).max(axis=1)
     assert (dq > 1e-7).all()
+
+
+def test_behaviour_actions_deterministic_envs_and_warmup():
+    """Training acts with samples, ``tanh(mean)`` in the first ``deterministic_envs`` envs, and
+    uniform noise during a random warm-up."""
+    pol = policy_lib.Policy.init(jax.random.PRNGKey(0), 5, 3, (8,), True)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (6, 5))
+    key = (jax.random.PRNGKey(2), jax.random.PRNGKey(3))
+    det = np.asarray(pol.act(obs))
+    cfg = tiny_config(num_envs=6, deterministic_envs=2)
+    a = np.asarray(train.behaviour_actions(cfg, pol, obs, key, 0))
+    np.testing.assert_array_equal(a[:2], det[:2])
+    assert (np.abs(a[2:] - det[2:]).max(axis=1) > 1e-3).all()
+    plain = np.asarray(train.behaviour_actions(tiny_config(num_envs=6), pol, obs, key, 0))
+    np.testing.assert_array_equal(plain[2:], a[2:])  # the same samples elsewhere
+    warm = tiny_config(num_envs=6, random_warmup=True, learning_starts=100)
+    w = np.asarray(train.behaviour_actions(warm, pol, obs, key, 50))
+    assert np.abs(w - plain).max() > 1e-3 and np.all(np.abs(w) <= 1)
+    np.testing.assert_array_equal(np.asarray(train.behaviour_actions(warm, pol, obs, key, 100)), plain)
+    with pytest.raises(ValueError, match="deterministic_envs"):
+        tiny_config(deterministic_envs=5)

@@ -208,6 +208,20 @@ def policy_of(cfg: TrainConfig, ts: TrainState) -> Policy:
                   action_size=ts.sac.action_size, normalize=cfg.normalize_obs)
 
 
+def behaviour_actions(cfg: TrainConfig, pol: Policy, obs: jax.Array, keys: tuple[jax.Array, jax.Array],
+                      env_steps) -> jax.Array:
+    """The actions training takes in its ``[num_envs, obs]`` envs: samples of the policy (key
+    ``keys[0]``), but ``tanh(mean)`` in the first ``cfg.deterministic_envs`` envs, and uniform
+    noise (key ``keys[1]``) everywhere while ``env_steps < learning_starts`` if ``cfg.random_warmup``."""
+    k_act, k_rand = keys
+    action = pol.act(obs, k_act, deterministic=False)
+    if cfg.deterministic_envs:
+        det = jnp.arange(obs.shape[0])[:, None] < cfg.deterministic_envs
+        action = jnp.where(det, pol.act(obs), action)
+    a_rand = jax.random.uniform(k_rand, action.shape, minval=-1.0, maxval=1.0)
+    return jnp.where(cfg.random_warmup & (env_steps < cfg.learning_starts), a_rand, action)
+
+
 def eval_keys(seed, n: int) -> jax.Array:
     """Reset keys of the ``n`` fixed evaluation starts of seed ``seed`` (the same at every
     evaluation, and for the policy-free baselines of ``experiments/baselines.py``)."""
@@ -317,13 +331,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
     def train_step(ts: TrainState, pool):
         key, k_act, k_rand, k_upd = jax.random.split(ts.key, 4)
         obs = ts.env_state.obs
-        pol_now = policy_of(cfg, ts)
-        a_pol = pol_now.act(obs, k_act, deterministic=False)
-        if cfg.deterministic_envs:
-            det = jnp.arange(n)[:, None] < cfg.deterministic_envs
-            a_pol = jnp.where(det, pol_now.act(obs), a_pol)
-        a_rand = jax.random.uniform(k_rand, (n, act_size), minval=-1.0, maxval=1.0)
-        action = jnp.where(cfg.random_warmup & (ts.env_steps < cfg.learning_starts), a_rand, a_pol)
+        action = behaviour_actions(cfg, policy_of(cfg, ts), obs, (k_act, k_rand), ts.env_steps)
         nxt = t_step(ts.env_state, action)
         m = nxt.metrics
         terminal = (m["success"] > 0) | nxt.pipeline_state.tick.stopped | (m["nan"] > 0)
