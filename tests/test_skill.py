@@ -90,7 +90,7 @@ def test_next_pose_methods_drop_the_dwells_of_the_demos():
     assert kept[-1, 4] == 0.01 and len(kept) == 14
     demo = demos_io.Demo(time=np.arange(len(pose)) * 0.05, pose=pose, source="user", name="dwell")
     for method, n in (("gcbc", 14), ("bc", 14), ("hgcil", len(pose))):
-        _, lengths = skill.prepare([demo], 0.05, skill.SkillConfig(method=method))
+        _, lengths = skill.prepare([demo], 0.05, skill.SkillConfig(method=method, drop_dwells=True))
         assert int(lengths[0]) + 1 == n, method
-    _, lengths = skill.prepare([demo], 0.05, skill.SkillConfig(method="gcbc", drop_dwells=False))
+    _, lengths = skill.prepare([demo], 0.05, skill.SkillConfig(method="gcbc"))  # off by default
     assert int(lengths[0]) + 1 == len(pose)

@@ -76,11 +76,12 @@ class SkillConfig:
     """Fixed validation samples drawn from the held-out demonstrations."""
     seed: int = 0
     """Initialisation, dropout and sampling seed."""
-    drop_dwells: bool = True
+    drop_dwells: bool = False
     """For the next-pose methods (gcbc, bc): drop the samples where a demonstration dwells
     (:func:`drop_dwells`) before relabeling. A dwelling sample's next pose is the pose itself,
-    a fixed point that a policy imitating next poses stalls on; HGCIL's sub-goals lie W_m ahead
-    and keep every sample."""
+    a fixed point that a policy imitating next poses can stall on; HGCIL's sub-goals lie W_m
+    ahead and keep every sample. Off by default: on the shipped demos it lets BC seat 90 % of
+    Result 3's trials (collisions off) but GCBC none (README, Result 3)."""
     dwell_tol: tuple[float, float] = (5e-5, 5e-4)
     """A sample dwells while it is within this distance (position [m], rotation [rad]) of the
     last kept one: half the demonstrations' mean step at 20 Hz."""
