@@ -47,6 +47,8 @@ class Result3Config:
     """Gradient steps per skill policy when training here."""
     skill_dir: pathlib.Path | None = None
     """Folder with pre-trained policies in sub-folders named by method (skips training)."""
+    drop_dwells: bool = False
+    """Train GCBC and BC with the demonstrations' dwells dropped (:attr:`SkillConfig.drop_dwells`)."""
     start_demo: int = 0
     """Index (among the training demos) of the demonstration whose start the trials surround."""
     max_steps: int = 500
@@ -62,7 +64,8 @@ def _policies(cfg: Result3Config, train, val, log):
             out[m] = skill.load(cfg.skill_dir / m)
             log(f"loaded {m} from {cfg.skill_dir / m}")
             continue
-        sc = skill.SkillConfig(method=m, steps=cfg.skill_steps, eval_every=max(1, cfg.skill_steps // 8), seed=cfg.seed)
+        sc = skill.SkillConfig(method=m, steps=cfg.skill_steps, eval_every=max(1, cfg.skill_steps // 8), seed=cfg.seed,
+                               drop_dwells=cfg.drop_dwells)
         log(f"training {m} ({cfg.skill_steps} steps) ...")
         pol, hist = skill.train(sc, train, val, log=log)
         skill.save(pol, cfg.out / "skills" / m, hist)

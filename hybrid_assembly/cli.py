@@ -315,6 +315,8 @@ class ExperimentResult3:
     """Gradient steps per skill policy."""
     skill_dir: pathlib.Path | None = None
     """Folder with trained policies in hgcil/, gcbc/, bc/ (skips training)."""
+    drop_dwells: bool = False
+    """Train GCBC and BC with the demonstrations' dwells dropped (a dwelling sample's next pose is itself)."""
     demos: pathlib.Path = ASSETS_DIR / "demos"
     """Folder of demonstrations."""
     seed: int = 0
@@ -833,7 +835,7 @@ def cmd_experiment_result3(a: ExperimentResult3) -> int:
     from hybrid_assembly.experiments import result3
 
     result3.run(result3.Result3Config(demos=a.demos, out=a.out, trials=a.trials, skill_steps=a.skill_steps,
-                                      skill_dir=a.skill_dir, seed=a.seed))
+                                      skill_dir=a.skill_dir, seed=a.seed, drop_dwells=a.drop_dwells))
     return 0
 
 
