@@ -45,10 +45,10 @@ def test_training_with_domain_randomisation_is_recorded_in_the_bundle(tmp_path):
     from hybrid_assembly.deployment import bundle
     from hybrid_assembly.learning import runs, train
 
-    cfg = train.make_config("tiny", {"domain_randomization": True, "randomization.friction": (0.25, 0.45)})
+    cfg = train.make_config("tiny", {"domain_randomization": True, "randomization.friction_range": (0.25, 0.45)})
     res = runs.start(cfg, tmp_path / "dr", log=lambda s: None)
     assert np.all(np.isfinite([r["train_return"] for r in res.history if not np.isnan(r["train_return"])]))
     out = bundle.export_run(tmp_path / "dr", tmp_path / "b", log=lambda s: None)
     prov = json.loads((out / "bundle.json").read_text())["provenance"]
-    assert prov["domain_randomization"]["friction"] == [0.25, 0.45]
+    assert prov["domain_randomization"]["friction_range"] == [0.25, 0.45]
     assert prov["train_config"]["domain_randomization"] is True

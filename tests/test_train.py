@@ -398,26 +398,25 @@ def test_consecutive_episodes_of_a_slot_start_differently(full_run):
 
 def test_domain_randomisation_gives_each_training_slot_its_own_cell(full_run):
     """With ``domain_randomization`` the training envs step on per-slot randomised models
-    (and draw a per-episode F/T offset); the env's own model is put back after tracing, and
-    evaluation keeps the nominal cell."""
+    (and draw a per-episode F/T offset), and the env's own model is put back after tracing."""
     run_dir, _ = full_run
     cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"), domain_randomization=True)
     pol, _ = train.trajectory_level(cfg, None, log=lambda s: None)
     genv = train.build_env(cfg, pol, None)
     sys0 = genv.unwrapped.sys
     t_reset, t_step = train.randomized_vmaps(cfg, genv)
-    keys = jax.random.split(jax.random.PRNGKey(0), cfg.num_envs)
-    a = jnp.zeros((cfg.num_envs, genv.action_size))
-    s_dr = jax.jit(lambda k: t_step(t_reset(k), a))(keys)
-    s_nom = jax.jit(lambda k: jax.vmap(genv.step)(jax.vmap(genv.reset)(k), a))(keys)
+    # Every slot from the same key (same start, noise and offset draws), the same action: what
+    # differs between slots is their cell.
+    keys = jnp.tile(jax.random.PRNGKey(0)[None], (cfg.num_envs, 1))
+    s = jax.jit(lambda k: t_step(t_reset(k), jnp.zeros((cfg.num_envs, genv.action_size))))(keys)
     assert genv.unwrapped.sys is sys0
-    bias = np.asarray(s_dr.pipeline_state.calib.bias)
+    bias = np.asarray(s.pipeline_state.calib.bias)
     lim = np.repeat(cfg.randomization.ft_bias, 3)
     assert np.all(np.abs(bias) <= lim + 1e-7) and np.abs(bias).max() > 0
-    assert np.abs(np.asarray(s_nom.pipeline_state.calib.bias)).max() == 0
-    # Same keys, same actions: the randomised cells move the arm differently, slot by slot.
-    dq = np.abs(np.asarray(s_dr.pipeline_state.data.qpos) - np.asarray(s_nom.pipeline_state.data.qpos)).max(axis=1)
-    assert (dq > 1e-7).all()
+    assert np.abs(bias - bias[0]).max() == 0  # the offset is the episode's draw, not the cell's
+    qpos = np.asarray(s.pipeline_state.data.qpos)
+    assert np.abs(qpos - qpos[0]).max(axis=1)[1:].min() > 1e-7
+    assert cfg.env.ft_bias_range == (0.0, 0.0)  # evaluation's env: no offset
 
 
 def test_behaviour_actions_deterministic_envs_and_warmup():

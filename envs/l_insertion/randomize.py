@@ -32,9 +32,9 @@ from hybrid_assembly.envs.l_insertion import scene as scene_lib
 class RandomizationConfig:
     """Ranges of the randomised model fields (uniform)."""
 
-    clearance: tuple[float, float] = (0.0006, 0.001)
-    """Total clearance of the fit [m]."""
-    friction: tuple[float, float] = (0.2, 0.5)
+    clearance_range: tuple[float, float] = (0.0006, 0.001)
+    """Total clearance of the fit [m] (``_range``: the scene's own ``clearance`` keeps its short name in ``--set``)."""
+    friction_range: tuple[float, float] = (0.2, 0.5)
     """Sliding friction of the part-fixture pairs."""
     grasp_pos: float = 0.0005
     """Half-width of the grasp position offset per axis [m]."""
@@ -65,9 +65,9 @@ def _fixture_geometry(mj_model: mujoco.MjModel, scene_cfg: scene_lib.SceneConfig
 def make_randomization_fn(mj_model: mujoco.MjModel, scene_cfg: scene_lib.SceneConfig,
                           cfg: RandomizationConfig = RandomizationConfig()):
     """Build ``randomize(sys, rng) -> (sys_v, in_axes)`` for this model."""
-    lo_c, hi_c = cfg.clearance
+    lo_c, hi_c = cfg.clearance_range
     if not 0 < lo_c <= hi_c:
-        raise ValueError(f"clearance range must satisfy 0 < lo <= hi, got {cfg.clearance}")
+        raise ValueError(f"clearance range must satisfy 0 < lo <= hi, got {cfg.clearance_range}")
     ids, pos0, size0 = _fixture_geometry(mj_model, scene_cfg, lo_c)
     _, pos1, size1 = _fixture_geometry(mj_model, scene_cfg, lo_c + 1e-3)
     dpos, dsize = (pos1 - pos0) / 1e-3, (size1 - size0) / 1e-3  # exact: corners are linear in c
@@ -83,7 +83,7 @@ def make_randomization_fn(mj_model: mujoco.MjModel, scene_cfg: scene_lib.SceneCo
             c = jax.random.uniform(k_c, minval=lo_c, maxval=hi_c)
             geom_pos = sys.geom_pos.at[ids].set(pos0 + (c - lo_c) * dpos)
             geom_size = sys.geom_size.at[ids].set(size0 + (c - lo_c) * dsize)
-            mu = jax.random.uniform(k_f, minval=cfg.friction[0], maxval=cfg.friction[1])
+            mu = jax.random.uniform(k_f, minval=cfg.friction_range[0], maxval=cfg.friction_range[1])
             pair_friction = sys.pair_friction.at[:, 0:2].set(mu)
             off = jax.random.uniform(k_gp, (3,), minval=-cfg.grasp_pos, maxval=cfg.grasp_pos)
             tilt = jax.random.uniform(k_gt, minval=-cfg.grasp_tilt, maxval=cfg.grasp_tilt)
