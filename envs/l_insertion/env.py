@@ -489,6 +489,21 @@ class LInsertion(brax_base.Env):
         return TickOutput(state=TickState(ctrl=ctrl, q_target=q_new, stopped=stopped), ik_ok=ik_ok, jvel_limited=v_lim,
                           violated=violated, wrench=meas.wrench, p=meas.p)
 
+    def run_ticks(self, ps: LInsertionState, gains, key: jax.Array):
+        """One policy step's ``n_substeps`` controller ticks and physics steps from ``ps`` with
+        ``gains`` (sensor noise keys from ``key``): ``(data, tick state, _TickStats)``. The tick
+        loop of :meth:`step` (``bench tick`` times it alone)."""
+        keys = jax.random.split(key, self._config.n_substeps)
+
+        def tick(carry, k):
+            d, tick_state, stats = carry
+            out = self.control_tick(d, self.read_sensor(d), tick_state, gains, ps.target, ps.calib, self._noise(k))
+            d = mjx.step(self.sys, d.replace(ctrl=out.state.q_target))
+            return (d, out.state, stats.add(out)), None
+
+        (d, tick_state, stats), _ = jax.lax.scan(tick, (ps.data, ps.tick, _TickStats.zero()), keys)
+        return d, tick_state, stats
+
     def step(self, state: brax_base.State, action: jax.Array, retarget: Retarget | None = None) -> brax_base.State:
         """One 20 Hz policy step: ``n_substeps`` controller ticks and physics steps.
 
@@ -498,21 +513,12 @@ class LInsertion(brax_base.Env):
         tracked during this step.
         """
         cfg = self._config
-        sys = self.sys
         ps: LInsertionState = state.pipeline_state
         action = jnp.clip(action, -1.0, 1.0)
         gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
         f_goal = jnp.asarray(cfg.f_goal)
         rng, k_ticks = jax.random.split(ps.rng)
-        keys = jax.random.split(k_ticks, cfg.n_substeps)
-
-        def tick(carry, key):
-            d, tick_state, stats = carry
-            out = self.control_tick(d, self.read_sensor(d), tick_state, gains, ps.target, ps.calib, self._noise(key))
-            d = mjx.step(sys, d.replace(ctrl=out.state.q_target))
-            return (d, out.state, stats.add(out)), None
-
-        (d, tick_state, stats), _ = jax.lax.scan(tick, (ps.data, ps.tick, _TickStats.zero()), keys)
+        d, tick_state, stats = self.run_ticks(ps, gains, k_ticks)
 
         ps = ps.replace(data=d, tick=tick_state, rng=rng, step=ps.step + 1, last_action=action,
                         wrench=stats.wrench_sum / cfg.n_substeps)

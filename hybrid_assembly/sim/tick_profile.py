@@ -119,15 +119,9 @@ def _ticks_program(env, steps: int, per_step: bool) -> Callable:
             return env.step(s, action)
         ps = s.pipeline_state
         gains = action_spaces.action_to_gains(env.action_space, cfg.gains, action)
-        keys = jax.random.split(ps.rng, cfg.n_substeps)
-
-        def tick(carry, key):
-            d, ts = carry
-            out = env.control_tick(d, env.read_sensor(d), ts, gains, ps.target, ps.calib, env._noise(key))
-            return (mjx.step(env.sys, d.replace(ctrl=out.state.q_target)), out.state), None
-
-        (d, ts), _ = jax.lax.scan(tick, (ps.data, ps.tick), keys)
-        return s.replace(pipeline_state=ps.replace(data=d, tick=ts, rng=jax.random.split(ps.rng)[0]))
+        rng, k_ticks = jax.random.split(ps.rng)
+        d, ts, _ = env.run_ticks(ps, gains, k_ticks)
+        return s.replace(pipeline_state=ps.replace(data=d, tick=ts, rng=rng))
 
     def run(state):
         return jax.lax.fori_loop(0, steps, lambda _, s: jax.vmap(one_step)(s), state)
