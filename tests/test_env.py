@@ -104,6 +104,29 @@ def test_start_pose_distribution():
     assert dev[:, [0, 2, 4]].std(axis=0).min() > 0  # really random
 
 
+def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
+    """With ``fixture_error_range`` every episode draws where the robot believes the fixture
+    is: the start pose and the measurement are in that believed frame, the part's true pose
+    (what "seated" is judged on) in the real fixture's frame, offset by the draw."""
+    e = envs.load("l_insertion", config_overrides={"start_range": (0.0,) * 6, "ft_noise_std": (0.0, 0.0),
+                                                      "fixture_error_range": (0.002, 0.02)})
+    s = jax.jit(jax.vmap(e.reset))(jax.random.split(jax.random.PRNGKey(5), 4))
+    fx = np.asarray(s.pipeline_state.calib.fixture)
+    assert np.all(np.abs(fx[:, :2]) <= 0.002) and np.all(np.abs(fx[:, 2]) <= 0.02)
+    assert np.abs(fx[:, :2]).min() > 1e-5 and np.abs(fx - fx[0]).max() > 1e-4  # drawn per episode
+    meas_p = np.asarray(jax.vmap(lambda st: measure_state(e, st).p)(s))
+    true_p = np.asarray(jax.vmap(lambda st: e.true_pose(st.pipeline_state.data))(s))
+    np.testing.assert_allclose(meas_p, np.tile(e.config.start_pose, (4, 1)), atol=5e-5)  # in the believed frame
+    # A believed frame at (dx, dy, yaw) in the true one: true = offset + Rz(yaw) @ believed.
+    c, sn = np.cos(fx[:, 2]), np.sin(fx[:, 2])
+    bx, by = meas_p[:, 0], meas_p[:, 1]
+    np.testing.assert_allclose(true_p[:, 0], fx[:, 0] + c * bx - sn * by, atol=5e-5)
+    np.testing.assert_allclose(true_p[:, 1], fx[:, 1] + sn * bx + c * by, atol=5e-5)
+    np.testing.assert_allclose(true_p[:, 2], meas_p[:, 2], atol=5e-5)
+    with pytest.raises(ValueError, match="fixture_error_range"):
+        envs.load("l_insertion", config_overrides={"fixture_error_range": (-0.001, 0.0)})
+
+
 def test_force_loop_backs_off_from_a_wall(env, jit_env):
     """Regression: the force loop once had the wrong sign and drove a pressed part harder into
     the fixture (100 N within a second). Press the leg onto the ridge under position control,

@@ -414,9 +414,13 @@ def test_domain_randomisation_gives_each_training_slot_its_own_cell(full_run):
     lim = np.repeat(cfg.randomization.ft_bias, 3)
     assert np.all(np.abs(bias) <= lim + 1e-7) and np.abs(bias).max() > 0
     assert np.abs(bias - bias[0]).max() == 0  # the offset is the episode's draw, not the cell's
+    fx = np.asarray(s.pipeline_state.calib.fixture)
+    fx_lim = cfg.randomization.fixture_error
+    assert np.all(np.abs(fx[:, :2]) <= fx_lim[0] + 1e-7) and np.all(np.abs(fx[:, 2]) <= fx_lim[1] + 1e-7)
+    assert np.abs(fx).max() > 0 and np.abs(fx - fx[0]).max() == 0  # the belief error: the episode's draw too
     qpos = np.asarray(s.pipeline_state.data.qpos)
     assert np.abs(qpos - qpos[0]).max(axis=1)[1:].min() > 1e-7
-    assert cfg.env.ft_bias_range == (0.0, 0.0)  # evaluation's env: no offset
+    assert cfg.env.ft_bias_range == (0.0, 0.0) and cfg.env.fixture_error_range == (0.0, 0.0)  # evaluation's env
 
 
 def test_behaviour_actions_deterministic_envs_and_warmup():

@@ -99,6 +99,11 @@ class LInsertionConfig:
     """Per-reading Gaussian noise of the F/T sensor (force [N], torque [N m])."""
     ft_bias_range: tuple[float, float] = (0.0, 0.0)
     """Half-width of a uniform per-episode sensor offset after zeroing (force, torque)."""
+    fixture_error_range: tuple[float, float] = (0.0, 0.0)
+    """Half-width of a uniform per-episode error of the robot's belief of the fixture pose
+    (position along the fixture's x and y [m], yaw about its z [rad]): the robot plans,
+    measures and commands in the believed task frame while the part is seated in the true
+    fixture (a calibration error, as ``deploy run --fixture`` corrects on a real cell)."""
     obs_vel_scale: tuple[float, ...] = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
     """Twist that maps to 1 in the observation [m/s, rad/s]."""
     obs_last_action: bool = True
@@ -110,6 +115,9 @@ class LInsertionConfig:
             raise ValueError(f"ik_solver must be one of {ik.IK_SOLVERS}, got {self.ik_solver!r}")
         if self.n_substeps < 1 or self.episode_length < 1:
             raise ValueError("n_substeps and episode_length must be >= 1")
+        if len(self.fixture_error_range) != 2 or min(self.fixture_error_range) < 0:
+            raise ValueError(f"fixture_error_range must be (position [m], yaw [rad]) half-widths >= 0, "
+                             f"got {self.fixture_error_range}")
         for f in ("start_pose", "start_range", "f_goal", "obs_vel_scale"):
             if len(getattr(self, f)) != 6:
                 raise ValueError(f"{f} must have 6 entries (x, y, z, phi, theta, psi)")
@@ -155,11 +163,14 @@ def apply_overrides(cfg: LInsertionConfig, overrides: dict[str, Any] | None) -> 
 
 @struct.dataclass
 class SensorCalibration:
-    """How a raw F/T reading becomes the measured wrench: ``zero`` (the raw reading at reset,
-    sensor frame) is subtracted, ``bias`` (a residual offset after zeroing, task frame) added."""
+    """How the robot's readings become measurements. The F/T reading: ``zero`` (the raw
+    reading at reset, sensor frame) is subtracted, ``bias`` (a residual offset after zeroing,
+    task frame) added. The task frame: ``fixture`` (x, y [m], yaw [rad]) is where the robot
+    believes the fixture is, in the true fixture's frame (0: calibrated exactly)."""
 
     zero: jnp.ndarray
     bias: jnp.ndarray
+    fixture: jnp.ndarray = dataclasses.field(default_factory=lambda: jnp.zeros(3))
 
     @classmethod
     def zeroed(cls, zero=None) -> SensorCalibration:
@@ -330,6 +341,18 @@ class LInsertion(brax_base.Env):
             tpos, tmat = np.asarray(fixture[0], float), np.asarray(fixture[1], float).reshape(3, 3)
         return tpos + tmat @ np.asarray(p[:3]), tmat @ np.asarray(spatial.euler_to_mat(jnp.asarray(p[3:])))
 
+    def task_frame(self, kin, calib: SensorCalibration | None = None) -> tuple[jnp.ndarray, jnp.ndarray]:
+        """The task frame the robot works in: the fixture body's pose in ``kin`` (position,
+        rotation matrix), moved by the belief error ``calib.fixture`` when the env config
+        randomises it (``fixture_error_range``; otherwise the fixture's pose as it is)."""
+        tpos, tmat = kin.xpos[self._fixture_body], kin.xmat[self._fixture_body]
+        if calib is None or not any(self._config.fixture_error_range):
+            return tpos, tmat
+        dx, dy, yaw = calib.fixture[0], calib.fixture[1], calib.fixture[2]
+        c, s = jnp.cos(yaw), jnp.sin(yaw)
+        rz = jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return tpos + tmat @ jnp.array([dx, dy, 0.0]), tmat @ rz
+
     def true_pose(self, d: mjx.Data) -> jnp.ndarray:
         """Pose of L itself in the task frame (differs from the measured one by the grasp error)."""
         tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
@@ -362,7 +385,7 @@ class LInsertion(brax_base.Env):
         contact (a negative feedback loop).
         """
         d = kin
-        tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
+        tpos, tmat = self.task_frame(d, calib)
         pos, mat = d.site_xpos[self._part_site], d.site_xmat[self._part_site]
         p = jnp.concatenate([tmat.T @ (pos - tpos), spatial.mat_to_euler(tmat.T @ mat)])
         jac = ik.hinge_jacobian(d.xanchor, d.xaxis, pos)
@@ -386,11 +409,12 @@ class LInsertion(brax_base.Env):
         std = jnp.repeat(jnp.asarray(self._config.ft_noise_std), 3)
         return std * jax.random.normal(key, (6,))
 
-    def _ik_reset(self, sys, d, p, iters: int = 12):
-        """Iterative DLS IK on MJX for the sampled start pose (runs at reset only)."""
+    def _ik_reset(self, sys, d, p, calib: SensorCalibration | None = None, iters: int = 12):
+        """Iterative DLS IK on MJX for the sampled start pose in the (believed) task frame
+        (runs at reset only)."""
         def body(_, q):
             dd = mjx.kinematics(sys, d.replace(qpos=q))
-            tpos, tmat = dd.xpos[self._fixture_body], dd.xmat[self._fixture_body]
+            tpos, tmat = self.task_frame(dd, calib)
             pos_c = tpos + tmat @ p[:3]
             mat_c = tmat @ spatial.euler_to_mat(p[3:])
             pos, mat = dd.site_xpos[self._part_site], dd.site_xmat[self._part_site]
@@ -411,12 +435,16 @@ class LInsertion(brax_base.Env):
         half = jnp.asarray(cfg.start_range)
         p0 = jnp.asarray(cfg.start_pose) + jax.random.uniform(k_start, (6,), minval=-half, maxval=half)
         d = mjx.make_data(sys)
-        q0 = self._ik_reset(sys, d, p0)
+        # The fixture belief error's key is folded from the bias key: the other draws stay as they were.
+        fx_half = jnp.asarray(cfg.fixture_error_range)[jnp.array([0, 0, 1])]
+        fixture = jax.random.uniform(jax.random.fold_in(k_bias, 1), (3,), minval=-fx_half, maxval=fx_half)
+        q0 = self._ik_reset(sys, d, p0, SensorCalibration(zero=jnp.zeros(6), bias=jnp.zeros(6), fixture=fixture))
         d = d.replace(qpos=q0, qvel=jnp.zeros_like(d.qvel), ctrl=q0)
         d = mjx.forward(sys, d)
         bias_half = jnp.repeat(jnp.asarray(cfg.ft_bias_range), 3)
         calib = SensorCalibration(zero=self.read_sensor(d),
-                                  bias=jax.random.uniform(k_bias, (6,), minval=-bias_half, maxval=bias_half))
+                                  bias=jax.random.uniform(k_bias, (6,), minval=-bias_half, maxval=bias_half),
+                                  fixture=fixture)
         meas = self.measure(d, self.read_sensor(d), calib, self._noise(k_noise))
         ps = LInsertionState(
             wrench=meas.wrench,
@@ -469,7 +497,7 @@ class LInsertion(brax_base.Env):
         ctrl, _ = controller.control_step(cfg.controller, gains, tick.ctrl, target, meas.p, meas.p_dot, meas.wrench,
                                           jnp.asarray(cfg.f_goal), cfg.control_dt)
         # Pose command (task frame) -> world -> one DLS step from the measured joints.
-        tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
+        tpos, tmat = self.task_frame(d, calib)
         pos_c = tpos + tmat @ ctrl.p_cmd[:3]
         mat_c = tmat @ spatial.euler_to_mat(ctrl.p_cmd[3:])
         err = ik.pose_error_world(pos_c, mat_c, meas.pos, meas.mat)

@@ -12,9 +12,11 @@ randomization_fn=...)`` or ``DomainRandomizationVmapWrapper``:
 * servo gain: the joints' position-servo stiffness ``kp`` scaled (the arm follows its targets
   more or less tightly than modelled).
 
-The F/T sensor's noise and offset are per-reading and per-episode quantities, not model
-fields: set ``ft_noise_std`` and ``ft_bias_range`` in the env config and every reset samples
-them (training's ``domain_randomization`` sets the bias range from :attr:`RandomizationConfig.ft_bias`).
+The F/T sensor's noise and offset and the error of the robot's belief of the fixture pose
+are per-reading and per-episode quantities, not model fields: set ``ft_noise_std``,
+``ft_bias_range`` and ``fixture_error_range`` in the env config and every reset samples them
+(training's ``domain_randomization`` sets the last two from :attr:`RandomizationConfig.ft_bias`
+and :attr:`RandomizationConfig.fixture_error`).
 """
 
 from __future__ import annotations
@@ -45,6 +47,11 @@ class RandomizationConfig:
     ft_bias: tuple[float, float] = (0.5, 0.02)
     """Half-width of the per-episode F/T offset after zeroing (force [N], torque [N m]), which
     training with domain randomisation puts into the env's ``ft_bias_range``."""
+    fixture_error: tuple[float, float] = (0.001, 0.01)
+    """Half-width of the per-episode error of the believed fixture pose (position along the
+    fixture's x and y [m], yaw [rad]), which training with domain randomisation puts into the
+    env's ``fixture_error_range``: the robot works in the believed frame, the part seats in the
+    true one."""
 
 
 def _quat_mul(a, b):

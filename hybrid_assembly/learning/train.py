@@ -229,11 +229,13 @@ def eval_keys(seed, n: int) -> jax.Array:
 
 
 def training_env_config(cfg: TrainConfig) -> env_lib.LInsertionConfig:
-    """The env config training acts in: ``cfg.env``, with the F/T offset range of the domain
-    randomisation when it is on (evaluation uses ``cfg.env`` itself)."""
+    """The env config training acts in: ``cfg.env``, with the per-episode F/T offset and
+    fixture belief error ranges of the domain randomisation when it is on (evaluation uses
+    ``cfg.env`` itself)."""
     if not cfg.domain_randomization:
         return cfg.env
-    return dataclasses.replace(cfg.env, ft_bias_range=tuple(cfg.randomization.ft_bias))
+    return dataclasses.replace(cfg.env, ft_bias_range=tuple(cfg.randomization.ft_bias),
+                               fixture_error_range=tuple(cfg.randomization.fixture_error))
 
 
 def randomized_vmaps(cfg: TrainConfig, genv: guidance.GuidedEnv):
