@@ -95,7 +95,10 @@ class SACConfig:
     """Weight of ``0.5 * sum(mean**2)`` (the pre-squash mean) in the actor loss: the mean
     regulariser of the SAC authors' reference implementation (``policy_mean_reg_weight``).
     It keeps ``tanh(mean)``, the deterministic action, off the box's edges where it and the
-    sampled actions the critic was trained on part ways; action 0 is the controller's base gains."""
+    sampled actions the critic was trained on part ways; action 0 is the controller's base gains.
+    Measured on the L insertion (README, Force learning): 20 or more keeps the deterministic
+    policy seating under HGCIL, but at the base gains, and it stops the vanilla framework from
+    learning the stiffer gains it needs; so it is a fine-tuning anchor, off by default."""
 
     def entropy_target(self, action_size: int) -> float:
         """The effective target entropy (``-action_size`` unless set)."""
