@@ -148,6 +148,8 @@ class BenchTick:
     """Policy steps per timed call (25 ticks each)."""
     repeats: int = 3
     """Timed calls per variant (the best is kept)."""
+    parts: tuple[str, ...] = ("measure", "controller", "ik_solve", "failsafe", "noise")
+    """Parts to remove in turn (each costs one compilation; ``other`` is the rest of the tick)."""
     out: pathlib.Path | None = pathlib.Path("benchmarks/results.jsonl")
     """Results file (JSON lines); one row per part and batch is appended."""
     tag: str = ""
@@ -221,10 +223,15 @@ def cmd_bench_env(a: BenchEnv) -> int:
 def cmd_bench_tick(a: BenchTick) -> int:
     from hybrid_assembly.sim import bench
 
+    from hybrid_assembly.sim import tick_profile
+
     if any(b < 1 for b in a.batch_sizes) or a.steps < 1 or a.repeats < 1:
-        raise SystemExit("error: batch sizes, --steps and --repeats must be >= 1")
+        raise ValueError("batch sizes, --steps and --repeats must be >= 1")
+    unknown = sorted(set(a.parts) - set(tick_profile.PARTS))
+    if unknown:
+        raise ValueError(f"unknown --parts {unknown}; choose from {list(tick_profile.PARTS)}")
     bench.run_tick_profile(a.batch_sizes, a.steps, a.out, repeats=a.repeats, overrides=_overrides("P-14", None, None, a.set),
-                           tag=a.tag)
+                           tag=a.tag, parts=tuple(a.parts))
     return 0
 
 

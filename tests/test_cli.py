@@ -37,6 +37,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
         (["deploy", "eval", "--bundle", str(blocker)], "is not a policy bundle"),
         (["sweep", str(missing)], "not found"),
         (["experiment", "baselines", "--starts", "0"], "--starts must be >= 1"),
+        (["bench", "tick", "--parts", "measure", "gravity", "--out", str(tmp_path / "t.jsonl")], "unknown --parts ['gravity']"),
     ]
     for argv, needle in cases:
         assert cli.main(argv) == 2, argv

@@ -204,8 +204,10 @@ def _per_env(memory: dict | None, batch: int) -> float | None:
 
 
 def run_tick_profile(batch_sizes, steps: int, out: pathlib.Path | None, repeats: int = 3,
-                     overrides: dict | None = None, tag: str = "", log=print) -> list[dict]:
-    """:func:`hybrid_assembly.sim.tick_profile.profile` at each batch size; rows appended to ``out``."""
+                     overrides: dict | None = None, tag: str = "", log=print,
+                     parts: tuple[str, ...] = tick_profile.PARTS) -> list[dict]:
+    """:func:`hybrid_assembly.sim.tick_profile.profile` at each batch size (removing ``parts`` in
+    turn); each batch's rows are appended to ``out`` as soon as it is measured."""
     env = envs.load("l_insertion", config_overrides=overrides)
     info = environment_info()
     log(f"device {info['device']}  jax {info['jax']}  mujoco {info['mujoco']}  mjx {info['mujoco_mjx']}  "
@@ -213,13 +215,14 @@ def run_tick_profile(batch_sizes, steps: int, out: pathlib.Path | None, repeats:
     rows = []
     for b in batch_sizes:
         log(f"batch {b}:")
-        prof = tick_profile.profile(env, b, steps=steps, repeats=repeats, log=log)
+        prof = tick_profile.profile(env, b, steps=steps, repeats=repeats, parts=parts, log=log)
         log(tick_profile.table(prof))
-        rows += [{"benchmark": "tick_profile", "steps": steps, "overrides": overrides or {}, "tag": tag,
-                  "ik_solver": env.config.ik_solver, **r, **info} for r in prof]
-    if out is not None:
-        append_results(out, rows)
-        log(f"appended {len(rows)} rows to {out}")
+        new = [{"benchmark": "tick_profile", "steps": steps, "overrides": overrides or {}, "tag": tag,
+                "ik_solver": env.config.ik_solver, **r, **info} for r in prof]
+        if out is not None:
+            append_results(out, new)
+            log(f"appended {len(new)} rows to {out}")
+        rows += new
     return rows
 
 
