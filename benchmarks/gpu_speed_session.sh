@@ -36,7 +36,7 @@ stamp "== bench tick (profile at batch ${PROFILE_BATCH:-16384}: ${PARTS:-measure
 timeout ${TICK_TIMEOUT:-180} $CLI bench tick --batch-sizes ${PROFILE_BATCH:-16384} --steps 4 --repeats ${REPEATS:-2} \
   --parts ${PARTS:-measure controller ik_solve failsafe noise} --out "$OUT/results.jsonl" --tag "${TAG:-scaling}"
 echo "bench tick exit $?"
-for lever in ${LEVERS:-scene.max_contact_points=4 scene.max_contact_points=2}; do
+for lever in ${LEVERS:-scene.max_contact_points=8 scene.max_contact_points=12}; do
   stamp "== lever $lever"
   timeout ${LEVER_TIMEOUT:-70} $CLI bench env --batch-sizes ${LEVER_BATCHES:-16384 65536} --steps ${STEPS:-10} \
     --no-cpu-mujoco --no-physics --out "$OUT/results.jsonl" --tag "lever" --set "$lever"
