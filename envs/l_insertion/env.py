@@ -354,8 +354,9 @@ class LInsertion(brax_base.Env):
         return tpos + tmat @ jnp.array([dx, dy, 0.0]), tmat @ rz
 
     def true_pose(self, d: mjx.Data) -> jnp.ndarray:
-        """Pose of L itself in the task frame (differs from the measured one by the grasp error)."""
-        tpos, tmat = d.xpos[self._fixture_body], d.xmat[self._fixture_body]
+        """Pose of L itself in the true fixture's frame (differs from the measured one by the grasp
+        error and the fixture belief error)."""
+        tpos, tmat = self.task_frame(d)
         pos, mat = d.site_xpos[self._true_part_site], d.site_xmat[self._true_part_site]
         return jnp.concatenate([tmat.T @ (pos - tpos), spatial.mat_to_euler(tmat.T @ mat)])
 
