@@ -526,14 +526,14 @@ class DeployRun:
 
 @dataclasses.dataclass(frozen=True)
 class DeployStress:
-    """Bundles under conditions harder than training: wider starts, tighter clearance, a shifted fixture, a drifting sensor."""
+    """Bundles under conditions harder than training: wider starts, tighter clearance, a shifted fixture, a drifting sensor, a faulty sensor link."""
 
     bundles: tuple[pathlib.Path, ...] = (ASSETS_DIR / "bundles" / "hgcil_sac_p14",)
     """Bundle folders, each run under every condition (label: the folder's name)."""
     episodes: int = 8
     """Episodes per bundle and condition (the same start poses for every bundle)."""
     conditions: tuple[str, ...] = ()
-    """Conditions to run (default all: nominal, wide_starts, tight_clearance, shifted_fixture, biased_sensor)."""
+    """Conditions to run (default all: nominal, wide_starts, tight_clearance, shifted_fixture, biased_sensor, faulty_link)."""
     seed: int = 0
     """Seed of the start poses."""
     max_steps: int | None = None

@@ -464,6 +464,15 @@ def test_deploy_stress_conditions_change_the_world_not_the_belief(tiny_bundle, t
     drift.reset(deploy.Deployer(b).start_joints(np.asarray(b.env_config.start_pose)))
     first, second = drift.read_wrench(), drift.read_wrench()
     np.testing.assert_allclose(second - first, [0, 0, 3.0, 0, 0.1, 0])  # the zeroing reading is clean
+    link = stress.world_for(b, conds["faulty_link"])
+    link.reset(deploy.Deployer(b).start_joints(np.asarray(b.env_config.start_pose)))
+    stamps, forces = [], []
+    for _ in range(2000):
+        link.send_joint_targets(link.data.ctrl.copy())
+        stamps.append(link.read_stamp())
+        forces.append(np.linalg.norm(link.read_wrench()[:3]))
+    repeats = np.sum(np.diff(stamps) == 0)
+    assert 20 < repeats < 80 and 3 < np.sum(np.asarray(forces) > 50) < 20  # 2-tick dropouts at 1 %, spikes at 0.5 %
     wide = stress.start_poses(b.env_config, conds["wide_starts"], 200, 0)
     half = np.asarray(b.env_config.start_range)
     dev = np.abs(wide - np.asarray(b.env_config.start_pose))

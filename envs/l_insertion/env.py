@@ -58,6 +58,7 @@ from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from mujoco import mjx
 
 from hybrid_assembly.robot import action_spaces, controller, failsafe, ik, reward, spatial, ur3e
+from hybrid_assembly.robot import sensor_faults as faults_lib
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,6 +109,13 @@ class LInsertionConfig:
     """Twist that maps to 1 in the observation [m/s, rad/s]."""
     obs_last_action: bool = True
     """Append the last action to the observation."""
+    sensor_faults: faults_lib.SensorFaultConfig = faults_lib.SensorFaultConfig()
+    """Sensor faults injected into the readings the controller sees (dropouts, spikes, NaN
+    readings, a frozen joint encoder); all off by default. When any is on, every tick runs the
+    checks of :mod:`hybrid_assembly.robot.sensor_faults` (thresholds ``sensor_guard``) as the
+    deployment wrapper does, and a stop ends the episode (metric ``sensor_stop``)."""
+    sensor_guard: faults_lib.SensorGuardConfig = faults_lib.SensorGuardConfig()
+    """Thresholds of the sensor checks, in the env (with faults on) and in deployment."""
 
     def __post_init__(self):
         action_spaces.get_action_space(self.action_space)
@@ -204,6 +212,7 @@ class LInsertionState:
     step: jnp.ndarray  # int32 policy steps since reset
     last_action: jnp.ndarray
     wrench: jnp.ndarray  # (6,) mean measured contact wrench over the last policy step's ticks
+    faults: faults_lib.FaultState | None = None  # the faulty sensor and its checks (None: faults off)
 
 
 @struct.dataclass
@@ -260,6 +269,9 @@ Retarget = Callable[[LInsertionState, jnp.ndarray], jnp.ndarray]
 
 METRIC_KEYS = ("r_pose", "r_force", "r_gamma", "r_motion", "success", "force_violation", "ik_fail", "jvel_limited",
                "peak_force", "pos_error", "rot_error", "nan")
+FAULT_METRIC_KEYS = ("sensor_code", "sensor_stop")
+"""Metrics added when sensor faults are injected: the fault bits of the step's ticks
+(:data:`hybrid_assembly.robot.sensor_faults.CODES`) and whether the checks stopped the arm."""
 
 
 class LInsertion(brax_base.Env):
@@ -301,6 +313,12 @@ class LInsertion(brax_base.Env):
     @property
     def observation_size(self) -> int:
         return int(jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs.shape[-1])
+
+    @property
+    def metric_keys(self) -> tuple[str, ...]:
+        """The keys of ``state.metrics`` (:data:`METRIC_KEYS`, and :data:`FAULT_METRIC_KEYS`
+        when sensor faults are injected)."""
+        return METRIC_KEYS + (FAULT_METRIC_KEYS if self._config.sensor_faults.enabled else ())
 
     @property
     def backend(self) -> str:
@@ -447,7 +465,12 @@ class LInsertion(brax_base.Env):
                                   bias=jax.random.uniform(k_bias, (6,), minval=-bias_half, maxval=bias_half),
                                   fixture=fixture)
         meas = self.measure(d, self.read_sensor(d), calib, self._noise(k_noise))
+        faults = None
+        if cfg.sensor_faults.enabled:  # its key is folded from the bias key too
+            faults = faults_lib.FaultState.start(cfg.sensor_faults, jax.random.fold_in(k_bias, 2), q0, d.qvel,
+                                                    self.read_sensor(d), cfg.episode_length * cfg.n_substeps)
         ps = LInsertionState(
+            faults=faults,
             wrench=meas.wrench,
             data=d,
             tick=TickState.start(meas.p, q0),
@@ -460,7 +483,7 @@ class LInsertion(brax_base.Env):
         if retarget is not None:
             ps = ps.replace(target=retarget(ps, self.measure(d, self.read_sensor(d), calib).p))
         obs = self.observe(ps.target, meas.p, ps.wrench, meas.p_dot, ps.step, ps.last_action)
-        metrics = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
+        metrics = {k: jnp.zeros((), jnp.float32) for k in self.metric_keys}
         return brax_base.State(pipeline_state=ps, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                                metrics=metrics, info={})
 
@@ -520,9 +543,12 @@ class LInsertion(brax_base.Env):
 
     def run_ticks(self, ps: LInsertionState, gains, key: jax.Array):
         """One policy step's ``n_substeps`` controller ticks and physics steps from ``ps`` with
-        ``gains`` (sensor noise keys from ``key``): ``(data, tick state, _TickStats)``. The tick
-        loop of :meth:`step` (``bench tick`` times it alone)."""
+        ``gains`` (sensor noise keys from ``key``): ``(data, tick state, _TickStats, fault state)``
+        (the last ``None`` with sensor faults off). The tick loop of :meth:`step` (``bench
+        tick`` times it alone)."""
         keys = jax.random.split(key, self._config.n_substeps)
+        if ps.faults is not None:
+            return self._run_faulty_ticks(ps, gains, keys)
 
         def tick(carry, k):
             d, tick_state, stats = carry
@@ -531,7 +557,38 @@ class LInsertion(brax_base.Env):
             return (d, out.state, stats.add(out)), None
 
         (d, tick_state, stats), _ = jax.lax.scan(tick, (ps.data, ps.tick, _TickStats.zero()), keys)
-        return d, tick_state, stats
+        return d, tick_state, stats, None
+
+    def _run_faulty_ticks(self, ps: LInsertionState, gains, keys):
+        """:meth:`run_ticks` with sensor faults: each tick's readings pass the fault injection
+        and then the checks (:func:`hybrid_assembly.robot.sensor_faults.guard_check`) before the controller sees them.
+        A stop holds the last command for the rest of the step. The frozen or held joint reading
+        is what the IK step starts from; the pose is measured from the true joints (the checks
+        stop a frozen encoder within ``sensor_guard.max_frozen_ticks``)."""
+        cfg = self._config
+
+        def tick(carry, k):
+            d, tick_state, stats, fs = carry
+            fs, q, qd, raw, fresh = faults_lib.inject(cfg.sensor_faults, fs, jax.random.fold_in(k, 1), d.qpos,
+                                                         d.qvel, self.read_sensor(d))
+            g = faults_lib.guard_check(cfg.sensor_guard, fs.guard, q, qd, raw, fresh, tick_state.q_target,
+                                          fs.q_sent_before)
+            stop = fs.stopped | (g.stop > 0)
+            out = self.control_tick(d.replace(qpos=g.q, qvel=g.qd), g.wrench, tick_state, gains, ps.target, ps.calib,
+                                    self._noise(k))
+            out = out.replace(state=out.state.replace(q_target=jnp.where(stop, tick_state.q_target,
+                                                                         out.state.q_target)))
+            # After a stop the checks rest: the state, bits and reason stay those of the stopping tick.
+            live = ~fs.stopped
+            fs = fs.replace(guard=jax.tree.map(lambda n, o: jnp.where(live, n, o), g.state, fs.guard),
+                            q_sent_before=tick_state.q_target, stopped=stop,
+                            code=fs.code | jnp.where(live, g.code, 0), reason=jnp.where(live, g.stop, fs.reason))
+            d = mjx.step(self.sys, d.replace(ctrl=out.state.q_target))
+            return (d, out.state, stats.add(out), fs), None
+
+        fs0 = ps.faults.replace(code=jnp.zeros((), jnp.int32))
+        (d, tick_state, stats, fs), _ = jax.lax.scan(tick, (ps.data, ps.tick, _TickStats.zero(), fs0), keys)
+        return d, tick_state, stats, fs
 
     def step(self, state: brax_base.State, action: jax.Array, retarget: Retarget | None = None) -> brax_base.State:
         """One 20 Hz policy step: ``n_substeps`` controller ticks and physics steps.
@@ -547,30 +604,33 @@ class LInsertion(brax_base.Env):
         gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
         f_goal = jnp.asarray(cfg.f_goal)
         rng, k_ticks = jax.random.split(ps.rng)
-        d, tick_state, stats = self.run_ticks(ps, gains, k_ticks)
+        d, tick_state, stats, faults = self.run_ticks(ps, gains, k_ticks)
 
         ps = ps.replace(data=d, tick=tick_state, rng=rng, step=ps.step + 1, last_action=action,
-                        wrench=stats.wrench_sum / cfg.n_substeps)
+                        wrench=stats.wrench_sum / cfg.n_substeps, faults=faults)
         stopped = tick_state.stopped
+        sensor_stop = jnp.zeros((), bool) if faults is None else faults.stopped
         meas = self.measure(d, self.read_sensor(d), ps.calib)
         goal_err = spatial.pose_error(jnp.zeros(6), self.true_pose(d))
         pos_err = jnp.linalg.norm(goal_err[:3])
         rot_err = jnp.linalg.norm(goal_err[3:])
         nan = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
         force_violation = stopped & ~state.pipeline_state.tick.stopped
-        success = (pos_err < cfg.goal_tol_pos) & (rot_err < cfg.goal_tol_rot) & ~stopped & ~nan
+        success = (pos_err < cfg.goal_tol_pos) & (rot_err < cfg.goal_tol_rot) & ~stopped & ~nan & ~sensor_stop
         terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, meas.p), f_goal - ps.wrench,
                                     success, force_violation, ps.step, cfg.episode_length, action[:6])
-        done = success | stopped | nan | (ps.step >= cfg.episode_length)
+        done = success | stopped | nan | sensor_stop | (ps.step >= cfg.episode_length)
         r = jnp.where(nan, 0.0, terms["total"])
         metrics = {
             "r_pose": terms["r_pose"], "r_force": terms["r_force"], "r_gamma": terms["r_gamma"], "r_motion": terms["r_motion"],
             "success": success, "force_violation": force_violation, "ik_fail": stats.n_ik, "jvel_limited": stats.n_v,
             "peak_force": stats.peak, "pos_error": pos_err, "rot_error": rot_err, "nan": nan,
         }
+        if faults is not None:
+            metrics.update(sensor_code=faults.code, sensor_stop=sensor_stop)
         # Same dtypes (and no weak types) as reset's, so a jitted step never retraces.
         # Keys that wrappers added (Brax's EvalWrapper adds "reward") pass through unchanged.
-        metrics = {**state.metrics, **{k: jnp.asarray(metrics[k], jnp.float32) for k in METRIC_KEYS}}
+        metrics = {**state.metrics, **{k: jnp.asarray(metrics[k], jnp.float32) for k in self.metric_keys}}
         if retarget is not None:
             ps = ps.replace(target=retarget(ps, meas.p))
         obs = self.observe(ps.target, meas.p, ps.wrench, meas.p_dot, ps.step, ps.last_action)

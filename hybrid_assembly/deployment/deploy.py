@@ -62,8 +62,10 @@ class DeployConfig:
     """Measured torque that stops the arm at once [N m]."""
     max_steps: int | None = None
     """Policy steps per episode (None: the bundle's episode length)."""
-    sensors: SensorGuardConfig = SensorGuardConfig()
-    """Checks of every joint and wrench reading (:mod:`hybrid_assembly.deployment.sensor_guard`)."""
+    sensors: SensorGuardConfig | None = None
+    """Thresholds of the checks of every joint and wrench reading
+    (:mod:`hybrid_assembly.deployment.sensor_guard`); None: the bundle env's ``sensor_guard``,
+    the thresholds the env's own checks use when it injects faults."""
     fixture: FixtureCalibration | None = None
     """The fixture's measured pose in the robot base frame (None: the model's, as in training)."""
 
@@ -506,7 +508,7 @@ class Deployer:
 
         self._policy_step = jax.jit(policy_step)
         self._tick = jax.jit(tick)
-        self.guard = SensorGuard(config.sensors)
+        self.guard = SensorGuard(config.sensors if config.sensors is not None else cfg.sensor_guard)
         self._fixture_body = m.body("fixture").id
         self.fixture = config.fixture  # None: the model's fixture pose, as in training
         self.tool = ToolSetup.of_model(m)

@@ -10,7 +10,10 @@ world differs from training in one way:
 * ``shifted_fixture``: the fixture 2 mm further along x than the robot believes (a
   calibration error; ``deploy run --fixture`` is how a measured pose reaches the robot);
 * ``biased_sensor``: the F/T reading drifts by 3 N along z and 0.1 N m about y after it was
-  zeroed (a warm sensor).
+  zeroed (a warm sensor);
+* ``faulty_link``: 1 % of the 2 ms packets start a 2-tick dropout (the previous readings and
+  stamp again) and 0.5 % of the F/T readings carry a 100 N spike; the wrapper's sensor checks
+  (:mod:`hybrid_assembly.robot.sensor_faults`) hold the dropouts and reject the spikes.
 
 Every condition runs the same start poses (drawn from the condition's range) for every
 bundle, so rows compare policies; the table has success, time to insert and peak force.
@@ -43,6 +46,10 @@ class Condition:
     """Where the world's fixture is, relative to where the robot believes it [m, base frame]."""
     sensor_bias: tuple[float, ...] = (0.0,) * 6
     """Added to every reading after the first (sensor frame, N and N m)."""
+    dropout_prob: float = 0.0
+    """Per-tick probability that a 2-tick dropout of the readings starts."""
+    spike_prob: float = 0.0
+    """Per-tick probability of a 100 N spike on the force reading (random direction)."""
 
 
 CONDITIONS = (
@@ -52,6 +59,8 @@ CONDITIONS = (
     Condition("shifted_fixture", "fixture 2 mm along x from where the robot believes", fixture_shift=(0.002, 0.0, 0.0)),
     Condition("biased_sensor", "F/T drift of 3 N (z) and 0.1 N m (y) after zeroing",
               sensor_bias=(0.0, 0.0, 3.0, 0.0, 0.1, 0.0)),
+    Condition("faulty_link", "2-tick dropouts at 1 % and 100 N spikes at 0.5 % of the ticks", dropout_prob=0.01,
+              spike_prob=0.005),
 )
 """The conditions of ``deploy stress``, in table order."""
 
@@ -75,7 +84,50 @@ class _DriftingMuJoCo(deploy.MuJoCoRobot):
         return w + self.bias
 
 
-def world_for(b: bundle_lib.Bundle, cond: Condition) -> deploy.MuJoCoRobot:
+class _FaultyLinkMuJoCo(deploy.MuJoCoRobot):
+    """The simulated UR3e whose readings arrive over a faulty link: dropouts repeat the last
+    packet (stamp included), spikes add 100 N to one force reading. The first reading of an
+    episode (the zeroing one) is clean; the faults are drawn from ``seed``."""
+
+    DROPOUT_TICKS = 2
+    SPIKE_N = 100.0
+
+    def __init__(self, model, dropout_prob: float, spike_prob: float, seed: int = 0):
+        super().__init__(model)
+        self.dropout_prob, self.spike_prob = dropout_prob, spike_prob
+        self.rng = np.random.default_rng(seed)
+        self._packet, self._left = None, 0
+
+    def reset(self, q0):
+        super().reset(q0)
+        q, qd = super().read_joints()
+        self._packet, self._left = (q, qd, super().read_wrench(), float(self.data.time)), 0
+
+    def send_joint_targets(self, q):
+        super().send_joint_targets(q)
+        if self._left == 0 and self.rng.random() < self.dropout_prob:
+            self._left = self.DROPOUT_TICKS
+        if self._left > 0:  # no new packet this tick
+            self._left -= 1
+            return
+        q_now, qd = super().read_joints()
+        w = super().read_wrench()
+        if self.rng.random() < self.spike_prob:
+            d = self.rng.normal(size=3)
+            w = w + np.concatenate([self.SPIKE_N * d / np.linalg.norm(d), np.zeros(3)])
+        self._packet = (q_now, qd, w, float(self.data.time))
+
+    def read_joints(self):
+        return self._packet[0].copy(), self._packet[1].copy()
+
+    def read_wrench(self):
+        return self._packet[2].copy()
+
+    def read_stamp(self):
+        return self._packet[3]
+
+
+def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> deploy.MuJoCoRobot:
     """The simulated robot of ``cond``: the bundle's cell with ``cond``'s changes. The robot's
     belief stays the bundle's (its model's fixture pose, a zeroed sensor), so a moved fixture
     is a calibration error and a drift an unmodelled bias."""
@@ -85,6 +137,8 @@ def world_for(b: bundle_lib.Bundle, cond: Condition) -> deploy.MuJoCoRobot:
     model = env_lib.LInsertion(cfg).mj_model
     if any(cond.fixture_shift):
         model.body_pos[model.body("fixture").id] += np.asarray(cond.fixture_shift)
+    if cond.dropout_prob > 0 or cond.spike_prob > 0:
+        return _FaultyLinkMuJoCo(model, cond.dropout_prob, cond.spike_prob, seed)
     return _DriftingMuJoCo(model, cond.sensor_bias) if any(cond.sensor_bias) else deploy.MuJoCoRobot(model)
 
 
@@ -104,7 +158,7 @@ def run(bundles: dict[str, bundle_lib.Bundle], episodes: int, out: pathlib.Path,
     for label, b in bundles.items():
         dep = deploy.Deployer(b)
         for cond in conditions:
-            dep.robot = world_for(b, cond)
+            dep.robot = world_for(b, cond, seed)
             starts = start_poses(b.env_config, cond, episodes, seed)
             log(f"{label} / {cond.name} ({cond.doc}): {episodes} episode(s)")
             summary = deploy.run_episodes(dep, starts, out / label / cond.name, max_steps=max_steps,

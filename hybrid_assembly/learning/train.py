@@ -16,7 +16,8 @@ Transitions store raw observations; the policy (:class:`hybrid_assembly.learning
 running observation normaliser of ``normalize_obs`` + the actor, :func:`policy_of`) acts, and its
 normaliser is applied to sampled batches, with the current statistics.
 Terminal transitions (seated, force fail-safe, non-finite state) have ``discount = 0``; the
-500-step cut is a truncation (``discount = 1``).
+500-step cut and a stop of the sensor checks (injected faults, ``env.sensor_faults``: not the
+policy's doing) are truncations (``discount = 1``).
 """
 
 from __future__ import annotations

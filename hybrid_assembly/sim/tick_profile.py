@@ -120,7 +120,7 @@ def _ticks_program(env, steps: int, per_step: bool) -> Callable:
         ps = s.pipeline_state
         gains = action_spaces.action_to_gains(env.action_space, cfg.gains, action)
         rng, k_ticks = jax.random.split(ps.rng)
-        d, ts, _ = env.run_ticks(ps, gains, k_ticks)
+        d, ts, _, _ = env.run_ticks(ps, gains, k_ticks)
         return s.replace(pipeline_state=ps.replace(data=d, tick=ts, rng=rng))
 
     def run(state):
