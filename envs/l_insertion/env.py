@@ -468,7 +468,7 @@ class LInsertion(brax_base.Env):
         faults = None
         if cfg.sensor_faults.enabled:  # its key is folded from the bias key too
             faults = faults_lib.FaultState.start(cfg.sensor_faults, jax.random.fold_in(k_bias, 2), q0, d.qvel,
-                                                    self.read_sensor(d), cfg.episode_length * cfg.n_substeps)
+                                                 self.read_sensor(d), cfg.episode_length * cfg.n_substeps)
         ps = LInsertionState(
             faults=faults,
             wrench=meas.wrench,
@@ -561,8 +561,8 @@ class LInsertion(brax_base.Env):
 
     def _run_faulty_ticks(self, ps: LInsertionState, gains, keys):
         """:meth:`run_ticks` with sensor faults: each tick's readings pass the fault injection
-        and then the checks (:func:`hybrid_assembly.robot.sensor_faults.guard_check`) before the controller sees them.
-        A stop holds the last command for the rest of the step. The frozen or held joint reading
+        and then the checks (:func:`hybrid_assembly.robot.sensor_faults.guard_check`) before the
+        controller sees them. A stop holds the last command for the rest of the step. The frozen or held joint reading
         is what the IK step starts from; the pose is measured from the true joints (the checks
         stop a frozen encoder within ``sensor_guard.max_frozen_ticks``)."""
         cfg = self._config
@@ -570,9 +570,9 @@ class LInsertion(brax_base.Env):
         def tick(carry, k):
             d, tick_state, stats, fs = carry
             fs, q, qd, raw, fresh = faults_lib.inject(cfg.sensor_faults, fs, jax.random.fold_in(k, 1), d.qpos,
-                                                         d.qvel, self.read_sensor(d))
+                                                      d.qvel, self.read_sensor(d))
             g = faults_lib.guard_check(cfg.sensor_guard, fs.guard, q, qd, raw, fresh, tick_state.q_target,
-                                          fs.q_sent_before)
+                                       fs.q_sent_before)
             stop = fs.stopped | (g.stop > 0)
             out = self.control_tick(d.replace(qpos=g.q, qvel=g.qd), g.wrench, tick_state, gains, ps.target, ps.calib,
                                     self._noise(k))
