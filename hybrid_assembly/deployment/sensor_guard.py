@@ -35,8 +35,8 @@ class GuardResult:
 class SensorGuard:
     """Per-episode state of the checks; :meth:`reset` at each episode's start."""
 
-    def __init__(self, config: SensorGuardConfig = SensorGuardConfig()):
-        self.config = config
+    def __init__(self, config: SensorGuardConfig | None = None):
+        self.config = config = config if config is not None else SensorGuardConfig()
         self.counts = {k: 0 for k in CODES}
         self._state: sf.GuardState | None = None
         self._stamp = None
