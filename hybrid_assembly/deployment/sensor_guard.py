@@ -40,6 +40,7 @@ class SensorGuard:
         self.counts = {k: 0 for k in CODES}
         self._state: sf.GuardState | None = None
         self._stamp = None
+        self._good = self._last_q = None  # the last good readings at the robot's precision
         self._check = jax.jit(lambda gs, q, qd, w, fresh, q_sent, q_before:
                               sf.guard_check(config, gs, q, qd, w, fresh, q_sent, q_before))
 
@@ -54,6 +55,7 @@ class SensorGuard:
             self._state = None
             return GuardResult(q, qd, w, CODES["nonfinite"], "non-finite reading at the episode's start")
         self._state = sf.GuardState.start(q, w)
+        self._good, self._last_q = w.copy(), q.copy()
         return GuardResult(q, qd, w)
 
     def check(self, q, qd, wrench, q_sent, q_sent_before, stamp=None) -> GuardResult:
@@ -62,17 +64,24 @@ class SensorGuard:
         if self._state is None:
             raise RuntimeError("SensorGuard.check before a successful reset")
         fresh = stamp is None or self._stamp is None or stamp != self._stamp
-        q, qd, w = (np.asarray(x, np.float32) for x in (q, qd, wrench))
-        out = self._check(self._state, q, qd, w, np.bool_(fresh), np.asarray(q_sent, np.float32),
-                          np.asarray(q_sent_before, np.float32))
+        q, qd, w = (np.asarray(x, float) for x in (q, qd, wrench))
+        f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+        out = self._check(self._state, f32(q), f32(qd), f32(w), np.bool_(fresh), f32(q_sent), f32(q_sent_before))
         self._state = out.state
         if fresh and bool(sf.finite(q, qd, w)):
             self._stamp = stamp
         code, stop = int(out.code), int(out.stop)
         for k, bit in CODES.items():
             self.counts[k] += int(bool(code & bit))
-        return GuardResult(np.asarray(out.q, float), np.asarray(out.qd, float), np.asarray(out.wrench, float),
-                           code, self._message(stop, q, qd, w, out))
+        # The checks decide in float32; what passes through keeps the robot's float64 readings.
+        q_out = self._last_q if bool(out.held) else q
+        qd_out = np.zeros_like(qd) if stop == sf.STOP_REASONS.index("nonfinite") else qd
+        w_out = self._good if bool(out.replaced) else w
+        if bool(out.believed):
+            self._good = w.copy()
+        if bool(out.live):
+            self._last_q = q.copy()
+        return GuardResult(q_out.copy(), qd_out, w_out.copy(), code, self._message(stop, q, qd, w, out))
 
     def _message(self, stop: int, q, qd, w, out: sf.GuardOutput) -> str | None:
         reason = sf.STOP_REASONS[stop]

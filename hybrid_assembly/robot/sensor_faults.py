@@ -114,6 +114,10 @@ class GuardOutput:
     code: jnp.ndarray  # int32 bits of CODES seen this tick
     stop: jnp.ndarray  # int32 index into STOP_REASONS (0: go on)
     lag: jnp.ndarray  # largest |command - reading| this tick [rad] (for the stop message)
+    held: jnp.ndarray  # bool: ``q`` is the last good joint reading, not this tick's
+    replaced: jnp.ndarray  # bool: ``wrench`` is the last good wrench, not this tick's
+    believed: jnp.ndarray  # bool: this tick's wrench is the new last good one
+    live: jnp.ndarray  # bool: this tick's joints are the new last reading
 
 
 def finite(q, qd, wrench) -> jnp.ndarray:
@@ -167,7 +171,8 @@ def guard_check(cfg: SensorGuardConfig, gs: GuardState, q, qd, wrench, fresh, q_
     code = jnp.sum(jnp.where(flags, jnp.asarray([CODES[k] for k in CODES], jnp.int32), 0))
     new = GuardState(good_wrench=good_wrench, last_q=last_q, stale=stale, spike=spike, frozen=frozen,
                      moved=moved, counts=gs.counts + flags.astype(jnp.int32))
-    return GuardOutput(state=new, q=q_out, qd=qd_out, wrench=w_out, code=code, stop=stop, lag=lag)
+    return GuardOutput(state=new, q=q_out, qd=qd_out, wrench=w_out, code=code, stop=stop, lag=lag, held=hold_q,
+                       replaced=hold_q | rejected | joints_stop, believed=believe, live=live)
 
 
 # ----------------------------------------------------------------------------- injection
