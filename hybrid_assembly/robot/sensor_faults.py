@@ -166,13 +166,14 @@ def guard_check(cfg: SensorGuardConfig, gs: GuardState, q, qd, wrench, fresh, q_
     hold_q = ~ok | stale_now  # readings replaced by the last good ones
     q_out = jnp.where(hold_q, gs.last_q, q)
     qd_out = jnp.where(~ok, jnp.zeros_like(qd), qd)
-    w_out = jnp.where(hold_q | rejected | joints_stop, gs.good_wrench, wrench)
+    replaced = hold_q | rejected | joints_stop
+    w_out = jnp.where(replaced, gs.good_wrench, wrench)
     flags = jnp.stack([stale_now, outlier, ~ok, joints_stop])
     code = jnp.sum(jnp.where(flags, jnp.asarray([CODES[k] for k in CODES], jnp.int32), 0))
     new = GuardState(good_wrench=good_wrench, last_q=last_q, stale=stale, spike=spike, frozen=frozen,
                      moved=moved, counts=gs.counts + flags.astype(jnp.int32))
     return GuardOutput(state=new, q=q_out, qd=qd_out, wrench=w_out, code=code, stop=stop, lag=lag, held=hold_q,
-                       replaced=hold_q | rejected | joints_stop, believed=believe, live=live)
+                       replaced=replaced, believed=believe, live=live)
 
 
 # ----------------------------------------------------------------------------- injection
