@@ -2,7 +2,7 @@
 
 >>> import envs
 >>> envs.names()
-['l_insertion']
+['condenser', 'hdmi', 'l_insertion']
 >>> env = envs.load("l_insertion", config_overrides={"action_space": "P-9"})
 """
 
@@ -48,8 +48,12 @@ def load(name: str, config: Any = None, config_overrides: dict[str, Any] | None 
 
 def _register_builtin() -> None:
     from hybrid_assembly.envs import l_insertion
+    from hybrid_assembly.envs.condenser import task as condenser
+    from hybrid_assembly.envs.hdmi import task as hdmi
 
     register("l_insertion", l_insertion.LInsertion, l_insertion.default_config)
+    register("condenser", condenser.make, condenser.default_config)
+    register("hdmi", hdmi.make, hdmi.default_config)
 
 
 _register_builtin()

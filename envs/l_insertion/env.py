@@ -54,6 +54,9 @@ import mujoco
 import numpy as np
 from brax.envs import base as brax_base
 from flax import struct
+from hybrid_assembly.envs import cell
+from hybrid_assembly.envs.condenser import scene as condenser_scene
+from hybrid_assembly.envs.hdmi import scene as hdmi_scene
 from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from mujoco import mjx
 
@@ -65,8 +68,10 @@ from hybrid_assembly.robot import sensor_faults as faults_lib
 class LInsertionConfig:
     """Everything that defines an L-insertion env."""
 
-    scene: scene_lib.SceneConfig = scene_lib.SceneConfig()
-    """Geometry, friction and solver settings of the cell."""
+    scene: scene_lib.SceneConfig | condenser_scene.CondenserScene | hdmi_scene.HDMIScene = scene_lib.SceneConfig()
+    """Geometry, friction and solver settings of the cell: the task. ``SceneConfig`` (the L
+    insertion) or another task's scene config (``envs.load("hdmi")`` sets its own, with the
+    start distribution and reference wrench that go with it)."""
     action_space: str = "P-14"
     """Table I action space: P-9, P-14, P-19 or P-24."""
     gains: action_spaces.GainRanges = action_spaces.GainRanges()
@@ -281,7 +286,7 @@ class LInsertion(brax_base.Env):
         cfg = apply_overrides(config or default_config(), config_overrides)
         self._config = cfg
         self._space = action_spaces.get_action_space(cfg.action_space)
-        self._mj_model = scene_lib.build_model(cfg.scene)
+        self._mj_model = cell.build_model(cfg.scene)
         self.sys = mjx.put_model(self._mj_model)
         m = self._mj_model
         self._part_site = m.site("part_nominal").id

@@ -1,4 +1,4 @@
-"""Domain randomisation of the L-insertion model, Brax ``randomization_fn`` style.
+"""Domain randomisation of an assembly cell's model (any task's), Brax ``randomization_fn`` style.
 
 ``domain_randomize(sys, rng)`` takes the MJX model and a batch of keys (one per env) and
 returns ``(batched_sys, in_axes)`` for ``brax.envs.wrappers.training.wrap(...,
@@ -62,7 +62,7 @@ def _quat_mul(a, b):
 
 
 def _fixture_geometry(mj_model: mujoco.MjModel, scene_cfg: scene_lib.SceneConfig, clearance: float):
-    boxes = scene_lib.fixture_boxes(dataclasses.replace(scene_cfg, clearance=clearance))
+    boxes = dataclasses.replace(scene_cfg, clearance=clearance).fixture_boxes()
     ids = np.array([mj_model.geom(n).id for n in boxes])
     pos = np.stack([(lo + hi) / 2 for lo, hi in boxes.values()])
     size = np.stack([(hi - lo) / 2 for lo, hi in boxes.values()])

@@ -29,11 +29,25 @@ part-vs-fixture ``<pair>`` elements; all other geoms have ``contype = conaffinit
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import mujoco
 import numpy as np
+from hybrid_assembly.envs import cell
 
-from hybrid_assembly.robot import ur3e
+MM = 1e-3
+
+# (x, z, theta) waypoints of the scripted insertion after the start pose; y, phi, psi stay 0.
+INSERTION_WAYPOINTS = (
+    (-15.0 * MM, 4.0 * MM, 0.07),  # low over the ridge, left of the mouth, foot tip down
+    (-15.0 * MM, 2.75 * MM, 0.07),  # down to sliding height: leg just over the ridge
+    (-0.8 * MM, 2.0 * MM, 0.07),  # slide through the mouth and under the lip
+    (-0.2 * MM, 1.9 * MM, 0.065),  # leg past the ridge
+    (0.0, 0.3 * MM, 0.0),  # rotate upright
+    (0.0, 0.0, 0.0),  # seat
+)
+# Cartesian speed along each segment of the path [m/s] (angles count as 0.1 m per rad).
+SEGMENT_SPEEDS = (0.02, 0.01, 0.004, 0.003, 0.003, 0.003)
 
 PART_GEOMS = ("part_leg", "part_foot")
 FIXTURE_GEOMS = ("fix_floor", "fix_ridge", "fix_lip", "fix_end", "fix_side_pos", "fix_side_neg")
@@ -102,12 +116,29 @@ class SceneConfig:
         if self.cone not in ("pyramidal", "elliptic"):
             raise ValueError(f"cone must be 'pyramidal' or 'elliptic', got {self.cone!r}")
 
+    task: ClassVar[str] = "l_insertion"
 
-def _box(name, lo, hi, rgba, cls="fixture"):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    c, h = (lo + hi) / 2, (hi - lo) / 2
-    return (f'<geom name="{name}" class="{cls}" type="box" pos="{c[0]:.7g} {c[1]:.7g} {c[2]:.7g}" '
-            f'size="{h[0]:.7g} {h[1]:.7g} {h[2]:.7g}" rgba="{rgba}"/>')
+    def xml(self) -> str:
+        """The cell as MJCF (:func:`scene_xml`)."""
+        return scene_xml(self)
+
+    def part_boxes(self) -> cell.Boxes:
+        return part_boxes(self)
+
+    def fixture_boxes(self) -> cell.Boxes:
+        return fixture_boxes(self)
+
+    def seated_clearances(self) -> dict[str, float]:
+        return seated_clearances(self)
+
+    def insertion_waypoints(self) -> tuple[tuple[float, float, float], ...]:
+        """(x, z, theta) waypoints of the scripted insertion after the start pose
+        (:data:`INSERTION_WAYPOINTS`; :mod:`hybrid_assembly.sim.scripted` says why this path)."""
+        return INSERTION_WAYPOINTS
+
+    def segment_speeds(self) -> tuple[float, ...]:
+        """Cartesian speed along each segment of the scripted path [m/s] (angles count 0.1 m/rad)."""
+        return SEGMENT_SPEEDS
 
 
 def fixture_boxes(cfg: SceneConfig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -138,66 +169,18 @@ def part_boxes(cfg: SceneConfig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 def scene_xml(cfg: SceneConfig = SceneConfig()) -> str:
     """The whole cell as an MJCF string."""
-    h = cfg.leg_height
-    # Part frame in the flange frame: part x = flange y, part y = flange x, part z = -flange z.
-    # "part_nominal" is where the robot believes the part frame is (the nominal grasp); "part"
-    # moves with L itself, so a randomised grasp offset shifts L but not the robot's belief.
-    part = ['<site name="flange" size="0.004" rgba="1 0 0 1"/>',
-            f'<site name="part_nominal" pos="0 0 {cfg.grasp_offset + h:.7g}" quat="0 0.70710678118 0.70710678118 0" size="0.002"/>',
-            f'<body name="part" pos="0 0 {cfg.grasp_offset + h:.7g}" quat="0 0.70710678118 0.70710678118 0">',
-            f'  <inertial pos="{cfg.leg_thickness:.4g} 0 {h / 2:.4g}" mass="{cfg.part_mass}" diaginertia="1e-5 1e-5 1e-5"/>',
-            '  <site name="part" size="0.003" rgba="0 1 0 1"/>']
-    for name, (lo, hi) in part_boxes(cfg).items():
-        part.append("  " + _box(name, lo, hi, "0.85 0.55 0.15 1", cls="part"))
-    part.append("</body>")
-    fix = [f'<body name="fixture" pos="{" ".join(f"{v:.7g}" for v in cfg.fixture_pos)}">',
-           '  <site name="task" size="0.003" rgba="0 0 1 1"/>',
-           '  <geom name="fix_floor" class="fixture" type="plane" size="0.06 0.06 0.01" rgba="0.5 0.5 0.55 1"/>']
-    for name, (lo, hi) in fixture_boxes(cfg).items():
-        fix.append("  " + _box(name, lo, hi, "0.3 0.45 0.7 1"))
-    fix.append("</body>")
-    pairs = "\n".join(f'<pair geom1="{a}" geom2="{b}" condim="3" friction="{cfg.friction} {cfg.friction} 0.005 0.0001 0.0001"/>'
-                      for a, b in CONTACT_PAIRS)
-    custom = (f'  <custom><numeric name="max_contact_points" data="{cfg.max_contact_points}"/></custom>\n'
-              if cfg.max_contact_points > 0 else "")
-    return f"""<mujoco model="ur3e_l_insertion">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{cfg.timestep}" integrator="implicitfast" cone="{cfg.cone}" solver="{cfg.solver}"
-          iterations="{cfg.iterations}" ls_iterations="{cfg.ls_iterations}" gravity="0 0 -9.81">
-    <flag eulerdamp="disable"{' contact="disable"' if not cfg.collisions else ''}/>
-  </option>
-  <size memory="2M"/>
-  <visual><global offwidth="640" offheight="480"/></visual>
-  <default>
-    <geom contype="0" conaffinity="0"/>
-    <default class="arm_visual"><geom rgba="0.6 0.65 0.7 1" group="1"/></default>
-    <default class="part"><geom group="2"/></default>
-    <default class="fixture"><geom group="2"/></default>
-  </default>
-  <worldbody>
-    <light pos="0 0 1.5" dir="0 0 -1" directional="true"/>
-    <geom name="table" type="plane" pos="0 0 0" size="1 1 0.01" rgba="0.9 0.9 0.9 1"/>
-    <camera name="side" pos="{cfg.fixture_pos[0]:.4g} {cfg.fixture_pos[1] - 0.35:.4g} {cfg.fixture_pos[2] + 0.03:.4g}" xyaxes="1 0 0 0 0 1"/>
-    {ur3e.arm_body_xml(chr(10).join(part))}
-    {chr(10).join(fix)}
-  </worldbody>
-{custom}  <contact>
-{pairs}
-  </contact>
-  <actuator>
-{ur3e.actuator_xml()}
-  </actuator>
-  <sensor>
-    <force name="ft_force" site="flange"/>
-    <torque name="ft_torque" site="flange"/>
-  </sensor>
-</mujoco>
-"""
+    return cell.cell_xml(
+        model="ur3e_l_insertion", part=part_boxes(cfg), fixture=fixture_boxes(cfg),
+        pairs=tuple(cell.Pair(a, b) for a, b in CONTACT_PAIRS), part_offset=cfg.grasp_offset + cfg.leg_height,
+        inertial_pos=(cfg.leg_thickness, 0.0, cfg.leg_height / 2), part_mass=cfg.part_mass,
+        fixture_pos=cfg.fixture_pos, friction=cfg.friction, timestep=cfg.timestep, solver=cfg.solver,
+        iterations=cfg.iterations, ls_iterations=cfg.ls_iterations, cone=cfg.cone, collisions=cfg.collisions,
+        max_contact_points=cfg.max_contact_points)
 
 
 def build_model(cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
-    """Compile the cell."""
-    return mujoco.MjModel.from_xml_string(scene_xml(cfg))
+    """Compile a cell (any task's scene config)."""
+    return cell.build_model(cfg)
 
 
 def seated_clearances(cfg: SceneConfig) -> dict[str, float]:
@@ -214,9 +197,7 @@ def seated_clearances(cfg: SceneConfig) -> dict[str, float]:
     }
 
 
-def model_digest(cfg: SceneConfig) -> str:
-    """SHA-256 of the MJCF a scene config builds (identifies the robot + cell model; bundles
-    record it and deployment checks it)."""
-    import hashlib
-
-    return hashlib.sha256(scene_xml(cfg).encode()).hexdigest()
+def model_digest(cfg) -> str:
+    """SHA-256 of the MJCF a scene config (any task's) builds: bundles record it and deployment
+    checks it."""
+    return cell.model_digest(cfg)

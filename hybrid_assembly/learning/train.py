@@ -63,7 +63,8 @@ class TrainConfig:
     skill_path: str | None = dataclasses.field(default=None, metadata=_LOOP)
     """A trained skill policy folder (``hybrid-assembly skill train``) instead of training one."""
     demos: str | None = dataclasses.field(default=None, metadata=_LOOP)
-    """Demonstration folder (default: the packaged ``assets/demos``)."""
+    """Demonstration folder (default: the packaged ``assets/demos``, the L insertion's; other
+    tasks need one given)."""
     sac: sac.SACConfig = sac.SACConfig(init_alpha=0.1, actor_init_scale=0.01, critic_layer_norm=True)
     """SAC hyperparameters. Ours differ from the SAC paper's defaults (``SACConfig()``) in three
     places, each measured on the CPU (README, Force learning): the actor starts at action 0 (the
@@ -416,6 +417,10 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
 
 
 def load_demos(cfg: TrainConfig) -> tuple[list, list]:
+    task = type(cfg.env.scene).task
+    if not cfg.demos and task != "l_insertion":
+        raise ValueError(f"no demonstrations are shipped for the {task!r} task yet (assets/demos holds the L "
+                         f"insertion's); pass --set demos=DIR")
     folder = pathlib.Path(cfg.demos) if cfg.demos else paths.ASSETS_DIR / "demos"
     return skill.split_demos(demos_io.load_dir(folder))
 

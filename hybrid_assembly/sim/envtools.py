@@ -10,8 +10,9 @@ import mujoco
 import numpy as np
 
 from hybrid_assembly.envs.l_insertion import env as env_lib
-from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from hybrid_assembly.robot import ur3e
+
+TASK_TITLES = {"l_insertion": "L insertion", "condenser": "Condenser assembly", "hdmi": "HDMI insertion with an obstacle"}
 
 _GEOM_TYPES = {int(v): k for k, v in mujoco.mjtGeom.__members__.items()}
 
@@ -20,7 +21,8 @@ def model_summary(env: env_lib.LInsertion) -> str:
     """A human-readable summary of the env's model, rates and spaces."""
     cfg = env.config
     m = env.mj_model
-    lines = [f"L insertion: UR3e + L part + fixture ({m.nq} DoF, {m.nbody} bodies, {m.ngeom} geoms)", ""]
+    task = type(cfg.scene).task
+    lines = [f"{TASK_TITLES.get(task, task)}: UR3e + part + fixture ({m.nq} DoF, {m.nbody} bodies, {m.ngeom} geoms)", ""]
     lines.append("Joints (UR controller zero and sign):")
     lines.append(f"  {'name':<14} {'range [deg]':>18} {'speed [deg/s]':>14} {'torque [N m]':>13} {'servo kp/kv':>14}")
     for i, name in enumerate(ur3e.JOINT_NAMES):
@@ -29,7 +31,7 @@ def model_summary(env: env_lib.LInsertion) -> str:
                      f"{ur3e.TORQUE_LIMIT[i]:>13.0f} {ur3e.SERVO_KP[i]:>8.0f}/{ur3e.SERVO_KV[i]:<5.0f}")
     lines.append("")
     lines.append("Colliding geoms (part / fixture), all others visual only:")
-    for name in scene_lib.PART_GEOMS + scene_lib.FIXTURE_GEOMS:
+    for name in [*cfg.scene.part_boxes(), "fix_floor", *cfg.scene.fixture_boxes()]:
         g = m.geom(name)
         size = " x ".join(f"{2e3 * s:.1f}" for s in g.size) if _GEOM_TYPES[int(g.type[0])] == "mjGEOM_BOX" else "-"
         lines.append(f"  {name:<14} {_GEOM_TYPES[int(g.type[0])][7:].lower():<6} size [mm] {size}")
@@ -37,7 +39,7 @@ def model_summary(env: env_lib.LInsertion) -> str:
                                                         f"{m.geom(int(m.pair_geom2[i])).name}" for i in range(m.npair)))
     lines.append("")
     lines.append(f"Clearance (config {cfg.scene.clearance * 1e3:.2f} mm total), gaps of the seated part [mm]:")
-    for k, v in scene_lib.seated_clearances(cfg.scene).items():
+    for k, v in cfg.scene.seated_clearances().items():
         lines.append(f"  {k:<22} {v * 1e3:.3f}")
     lines.append("")
     lines.append(f"Rates: physics {1 / m.opt.timestep:.0f} Hz (dt {m.opt.timestep * 1e3:.1f} ms), controller "
@@ -55,7 +57,11 @@ def model_summary(env: env_lib.LInsertion) -> str:
     lines.append(f"  K_p^p -> {g.pd_base[0]} * {g.pd_range}^a  [1/s]   K_d^p = 2 sqrt(K_p^p)")
     lines.append(f"  K_p^f -> {g.pi_base} * {g.pi_range}^a   K_i^f = 0.01 K_p^f")
     lines.append("  S     -> (a + 1) / 2 in [0, 1]   (1 = position, 0 = force)")
-    lines.append(f"Observation: size {env.observation_size} = p_e 6 + wrench 6 + p_dot 6 + last action {space.size}")
+    last = space.size if cfg.obs_last_action else 0
+    lines.append(f"Observation: size {env.observation_size} = p_e 6 + wrench 6 + p_dot 6 + p - p_h 6 + phase 1"
+                 f" + last action {last}")
+    if any(cfg.f_goal):
+        lines.append(f"Reference wrench f_g = {tuple(cfg.f_goal)} [N, N m] (the part's push on the fixture)")
     lines.append(f"Start pose {cfg.start_pose} +- {tuple(round(v, 4) for v in cfg.start_range)}; goal p_h = 0; "
                  f"seated within {cfg.goal_tol_pos * 1e3:.1f} mm / {cfg.goal_tol_rot:.3f} rad")
     lines.append(f"Fail-safe: IK residual <= {cfg.failsafe.ik_tol}, joint speed limits, |f| <= "

@@ -23,22 +23,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.l_insertion import scene as l_scene
 from hybrid_assembly.robot import action_spaces
 from hybrid_assembly.sim import rollout as rollout_lib
 
 MM = 1e-3
 
-# (x, z, theta) waypoints after the start pose; y, phi, psi stay 0.
-INSERTION_WAYPOINTS = (
-    (-15.0 * MM, 4.0 * MM, 0.07),  # low over the ridge, left of the mouth, foot tip down
-    (-15.0 * MM, 2.75 * MM, 0.07),  # down to sliding height: leg just over the ridge
-    (-0.8 * MM, 2.0 * MM, 0.07),  # slide through the mouth and under the lip
-    (-0.2 * MM, 1.9 * MM, 0.065),  # leg past the ridge
-    (0.0, 0.3 * MM, 0.0),  # rotate upright
-    (0.0, 0.0, 0.0),  # seat
-)
-# Cartesian speed along each segment of the path [m/s] (angles count as 0.1 m per rad).
-SEGMENT_SPEEDS = (0.02, 0.01, 0.004, 0.003, 0.003, 0.003)
+# The L insertion's path (each task's scene config holds its own: ``insertion_waypoints()``).
+INSERTION_WAYPOINTS = l_scene.INSERTION_WAYPOINTS
+SEGMENT_SPEEDS = l_scene.SEGMENT_SPEEDS
 
 
 def _pose(xzt) -> np.ndarray:
@@ -46,11 +39,13 @@ def _pose(xzt) -> np.ndarray:
     return np.array([x, 0.0, z, 0.0, t, 0.0])
 
 
-def waypoints(start_pose, kind: str = "insertion") -> np.ndarray:
-    """Waypoint poses (K, 6) from ``start_pose`` to the goal: ``insertion`` or ``straight``."""
+def waypoints(start_pose, kind: str = "insertion", scene=None) -> np.ndarray:
+    """Waypoint poses (K, 6) from ``start_pose`` to the goal: ``insertion`` (the task's path,
+    ``scene.insertion_waypoints()``; default the L insertion's) or ``straight``."""
     start = np.asarray(start_pose, float)
     if kind == "insertion":
-        return np.stack([start] + [_pose(w) for w in INSERTION_WAYPOINTS])
+        wps = INSERTION_WAYPOINTS if scene is None else scene.insertion_waypoints()
+        return np.stack([start] + [_pose(w) for w in wps])
     if kind == "straight":
         return np.stack([start, np.zeros(6)])
     raise ValueError(f"unknown path kind {kind!r}; choose 'insertion' or 'straight'")
@@ -152,7 +147,7 @@ def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: flo
     """
     state = jax.jit(env.reset)(rng)
     p0 = np.asarray(env_lib.measure_state(env, state).p)
-    targets = time_parameterize(waypoints(p0, kind), SEGMENT_SPEEDS, env.dt)
+    targets = time_parameterize(waypoints(p0, kind, env.config.scene), env.config.scene.segment_speeds(), env.dt)
     action = action_spaces.nominal_action(env.action_space, s=s, pd=pd, pi=pi)
     _, log = make_rollout(env)(state, jnp.asarray(targets, jnp.float32), action)
     log = jax.tree.map(np.asarray, log)
@@ -213,7 +208,7 @@ def contact_rich_logs(noise: bool = True):
     roll = make_rollout(env)
     logs = {}
     for kind in ("straight", "insertion"):
-        targets = time_parameterize(waypoints(p0, kind), SEGMENT_SPEEDS, env.dt)
+        targets = time_parameterize(waypoints(p0, kind, env.config.scene), env.config.scene.segment_speeds(), env.dt)
         if kind == "insertion":
             targets = np.concatenate([targets, np.tile([[0, 0, -0.001, 0, 0, 0]], (40, 1))])
         _, log = roll(state0, jnp.asarray(targets, jnp.float32), action)

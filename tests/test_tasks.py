@@ -1,0 +1,171 @@
+"""The paper's other two tasks (condenser assembly, HDMI insertion with an obstacle): registered,
+configured like the L insertion, tight where the parts locate, and a scripted path that seats
+where a straight line jams."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hybrid_assembly.envs import cell
+from hybrid_assembly.envs.condenser.scene import CondenserScene
+from hybrid_assembly.envs.hdmi.scene import HDMIScene
+from hybrid_assembly.envs.l_insertion import LInsertionConfig, measure_state
+from hybrid_assembly.envs.l_insertion import scene as l_scene
+
+from hybrid_assembly import configs, envs
+from hybrid_assembly.robot import action_spaces
+from hybrid_assembly.sim import scripted
+
+NEW_TASKS = ("condenser", "hdmi")
+
+
+def test_the_registry_builds_every_task_on_the_same_robot():
+    assert envs.names() == ["condenser", "hdmi", "l_insertion"]
+    digests = set()
+    for name in envs.names():
+        env = envs.load(name, config_overrides={"action_space": "P-9"})
+        m = env.mj_model
+        assert m.nq == 6 and m.nu == 6 and env.action_size == 9
+        assert {m.site(i).name for i in range(m.nsite)} >= {"flange", "part", "part_nominal", "task"}
+        assert env.observation_size == 25 + 9  # one observation layout: a policy of one task fits another
+        assert type(env.config.scene).task == name
+        digests.add(cell.model_digest(env.config.scene))
+    assert len(digests) == 3
+    # The L cell is the one the shipped bundle was made with: its MJCF is unchanged.
+    assert envs.default_config("l_insertion").scene.xml() == l_scene.scene_xml(l_scene.SceneConfig())
+
+
+@pytest.mark.parametrize("name", ["l_insertion", *NEW_TASKS])
+def test_a_task_config_round_trips_through_json_to_its_own_scene(name):
+    cfg = envs.default_config(name)
+    back = configs.from_dict(LInsertionConfig, configs.to_dict(cfg))
+    assert back == cfg and type(back.scene) is type(cfg.scene)
+    # Dotted-path overrides reach the task's own fields.
+    field = {"l_insertion": "scene.ridge_height", "condenser": "scene.pin_height", "hdmi": "scene.obstacle_gap"}[name]
+    env = envs.load(name, config_overrides={field: 0.001, "scene.clearance": 0.0003})
+    assert configs.field_paths(env.config)[field] == 0.001 and env.config.scene.clearance == 0.0003
+    with pytest.raises(ValueError, match="unknown config field"):
+        envs.load(name, config_overrides={"scene.no_such_field": 1})
+
+
+def test_task_specific_settings():
+    hdmi, cond = envs.default_config("hdmi"), envs.default_config("condenser")
+    assert hdmi.f_goal == (0.0, 0.0, -10.0, 0.0, 0.0, 0.0)  # 10 N down the insertion axis (the part pushes: f_z < 0)
+    assert hdmi.goal_tol_pos == 0.0005
+    assert cond.f_goal == (0.0,) * 6 and cond.goal_tol_pos == 0.001
+    with pytest.raises(ValueError, match="port_depth"):
+        HDMIScene(port_depth=0.01)
+    with pytest.raises(ValueError, match="pin_height"):
+        CondenserScene(pin_height=0.004)
+    with pytest.raises(ValueError, match="clearance"):
+        CondenserScene(clearance=0.0)
+
+
+def _gap(m, a, axis, side_a, b, side_b):
+    """Face of box b minus face of box a along axis (model geoms, task frame = part frame when seated)."""
+    ga, gb = m.geom(a), m.geom(b)
+    return (gb.pos[axis] + side_b * gb.size[axis]) - (ga.pos[axis] + side_a * ga.size[axis])
+
+
+def test_the_new_cells_are_tight_where_the_parts_locate():
+    # Measured off the compiled models, not the configs.
+    m = envs.load("hdmi").mj_model
+    c = HDMIScene().clearance
+    x = _gap(m, "port_xneg", 0, +1, "plug_tip", -1) + _gap(m, "plug_tip", 0, +1, "port_xpos", -1)
+    y = _gap(m, "port_yneg", 1, +1, "plug_tip", -1) + _gap(m, "plug_tip", 1, +1, "port_ypos", -1)
+    assert x == pytest.approx(c) and y == pytest.approx(c) and c < 0.001
+    # The shield springs reach into the tip's path; the obstacle stands 2 mm from the seated body.
+    assert _gap(m, "plug_tip", 0, +1, "spring_xpos", -1) == pytest.approx(-HDMIScene().spring_interference)
+    assert _gap(m, "obstacle", 0, +1, "plug_body", -1) == pytest.approx(0.002)
+    assert m.geom("obstacle").pos[2] + m.geom("obstacle").size[2] > 0.025
+
+    m = envs.load("condenser").mj_model
+    c = CondenserScene().clearance
+    pin_x = _gap(m, "fix_floor_rear", 0, +1, "cond_pin", -1) + _gap(m, "cond_pin", 0, +1, "fix_floor_front", -1)
+    lip_z = _gap(m, "cond_hook", 2, +1, "fix_lip", -1)
+    assert pin_x == pytest.approx(c) and lip_z == pytest.approx(c) and c < 0.001
+    assert sum(CondenserScene().seated_clearances().values()) == pytest.approx(
+        pin_x + lip_z + _gap(m, "cond_hook", 0, +1, "fix_end", -1)
+        + _gap(m, "cond_hook", 1, +1, "fix_side_pos", -1) + _gap(m, "fix_side_neg", 1, +1, "cond_hook", -1))
+
+
+@pytest.mark.parametrize("name", NEW_TASKS)
+def test_the_straight_line_goes_through_the_fixture_but_the_path_does_not(name):
+    env = envs.load(name)
+    start = np.asarray(env.config.start_pose)
+    assert scripted.kinematic_min_distance(env, scripted.waypoints(start, "straight")) < -0.0015
+    path = scripted.waypoints(start, "insertion", env.config.scene)
+    # With perfect tracking the path touches nothing but the HDMI port's springs (by design,
+    # their interference) and the floor it seats on.
+    allowed = HDMIScene().spring_interference if name == "hdmi" else 0.0
+    assert scripted.kinematic_min_distance(env, path) >= -allowed - 1e-6
+
+
+def _both_paths(env, seed=0):
+    """The scripted insertion and the straight line from the same start, batched into one
+    compiled rollout: (seated, force fail-safe, peak force) per path."""
+    state = jax.jit(env.reset)(jax.random.PRNGKey(seed))
+    p0 = np.asarray(measure_state(env, state).p)
+    speeds = env.config.scene.segment_speeds()
+    ins = scripted.time_parameterize(scripted.waypoints(p0, "insertion", env.config.scene), speeds, env.dt)
+    straight = scripted.time_parameterize(scripted.waypoints(p0, "straight"), speeds, env.dt)
+    n = max(len(ins), len(straight))
+    targets = np.stack([np.concatenate([t, np.repeat(t[-1:], n - len(t), 0)]) for t in (ins, straight)])
+    states = jax.tree.map(lambda x: jnp.stack([x, x]), state)
+    action = action_spaces.nominal_action(env.action_space, s=1.0, pd=1.0)
+    run = jax.jit(jax.vmap(scripted.make_rollout(env), in_axes=(0, 0, None)))
+    _, log = run(states, jnp.asarray(targets, jnp.float32), action)
+    log = jax.tree.map(np.asarray, log)
+    return log["success"].any(axis=1), log["force_violation"].any(axis=1), log["peak_force"].max(axis=1), log
+
+
+@pytest.mark.parametrize("name", NEW_TASKS)
+def test_the_scripted_path_seats_and_the_straight_line_jams_in_mjx(name):
+    env = envs.load(name, config_overrides={"ft_noise_std": (0.0, 0.0)})
+    seated, tripped, peak, log = _both_paths(env)
+    assert seated[0] and not tripped[0] and peak[0] < 20.0
+    assert not seated[1] and not tripped[1]
+    # The straight line ends pressed against the fixture, away from the seat.
+    assert peak[1] > 5.0
+    assert np.linalg.norm(log["pos_error"][1, -1]) > env.config.goal_tol_pos
+
+
+@pytest.mark.slow
+def test_the_hdmi_plug_needs_the_push():
+    """The port's springs hold the tip by friction (about 5 N): tracking the path with the
+    neutral gains and no reference force stalls about 1 mm short of the seat; with the task's
+    f_g = 10 N the same gains seat it."""
+    runs = {}
+    for f in (0.0, -10.0):
+        env = envs.load("hdmi", config_overrides={"ft_noise_std": (0.0, 0.0), "f_goal": (0.0, 0.0, f, 0.0, 0.0, 0.0)})
+        runs[f] = scripted.run(env, jax.random.PRNGKey(0), kind="insertion", s=0.5, pd=0.0)
+    stalled, pushed = runs[0.0], runs[-10.0]
+    assert pushed.succeeded and not pushed.force_violation.any()
+    assert not stalled.succeeded and not stalled.force_violation.any()
+    end = stalled.episode_end
+    assert 0.0005 < stalled.pose[end, 2] < 0.002  # in the port, short of the seat
+    # It stalls against the springs' friction: the part pushed down with over 4 N on the way in.
+    assert -stalled.wrench[: end + 1, 2].min() > 4.0
+
+
+@pytest.mark.parametrize("name", NEW_TASKS)
+def test_domain_randomisation_resizes_each_task_own_fixture(name):
+    from hybrid_assembly.envs.l_insertion import randomize
+
+    env = envs.load(name)
+    sys_v, _ = randomize.domain_randomize(env, jax.random.split(jax.random.PRNGKey(0), 3))
+    ids = [env.mj_model.geom(g).id for g in env.config.scene.fixture_boxes()]
+    sizes = np.asarray(sys_v.geom_size)[:, ids]
+    assert sizes.shape == (3, len(ids), 3) and np.ptp(sizes, axis=0).max() > 1e-5  # the clearance differs per draw
+    part = env.mj_model.geom(next(iter(env.config.scene.part_boxes()))).id
+    assert np.ptp(np.asarray(sys_v.geom_size)[:, part], axis=0).max() == 0.0  # the part itself is not resized
+
+
+def test_training_a_new_task_asks_for_its_demonstrations():
+    import dataclasses
+
+    from hybrid_assembly.learning import train
+
+    cfg = dataclasses.replace(train.make_config("tiny"), env=envs.default_config("hdmi"))
+    with pytest.raises(ValueError, match="no demonstrations are shipped for the 'hdmi' task"):
+        train.load_demos(cfg)
