@@ -47,6 +47,7 @@ from hybrid_assembly.imitation.guidance import FRAMEWORKS  # noqa: E402  (the fr
 from hybrid_assembly.imitation.relabel import METHODS  # noqa: E402
 
 Framework = Literal[FRAMEWORKS]  # type: ignore[valid-type]
+Task = Literal["l_insertion", "condenser", "hdmi"]  # envs.names(); tests/test_tasks.py keeps them equal
 SkillMethod = Literal[METHODS]  # type: ignore[valid-type]
 """``--set`` takes FIELD=VALUE pairs and may be repeated: ``--set a=1 b=2 --set c=3``."""
 
@@ -240,8 +241,10 @@ from hybrid_assembly.paths import ASSETS_DIR  # noqa: E402
 
 @dataclasses.dataclass(frozen=True)
 class DemosGenerate:
-    """Generate human-like L-insertion demonstrations, executed physically in MJX."""
+    """Generate human-like demonstrations of a task, executed physically in MJX."""
 
+    task: Task = "l_insertion"
+    """Registered task (env) to demonstrate."""
     seed: int = 0
     """Seed (the same seed gives the same demonstrations)."""
     out: pathlib.Path = pathlib.Path("runs/demos")
@@ -342,6 +345,8 @@ class ExperimentBaselines:
     """Trajectory frameworks to roll the constant actions out under."""
     preset: Literal["tiny", "cpu", "paper", "gpu"] = "cpu"
     """Training preset whose env and skill settings are used."""
+    task: Task = "l_insertion"
+    """Task (registered env) to run the baselines on."""
     seed: int = 0
     """Seed (start poses, skill training)."""
     skill: pathlib.Path | None = None
@@ -355,7 +360,7 @@ def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
     from hybrid_assembly.learning import train
 
     ov = {"seed": a.seed, **_assignments(a.set)}
-    cfg = train.make_config(a.preset, ov)
+    cfg = train.make_config(a.preset, ov, task=a.task)
     if a.starts < 1:
         raise ValueError(f"--starts must be >= 1, got {a.starts}")
     baselines.main(a.out, cfg, a.frameworks, a.starts, skills={"hgcil": str(a.skill)} if a.skill else None)
@@ -372,6 +377,8 @@ class Train:
     """Continue the run in this folder from its latest checkpoint (pass no other flags)."""
     preset: Literal["tiny", "cpu", "paper", "gpu"] = "cpu"
     """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 12K steps, minutes), 'paper' (16 envs, 100K steps: the paper's budget) or 'gpu' (1024 envs)."""
+    task: Task = "l_insertion"
+    """Task (registered env) whose env config, demonstrations and skill the run starts from."""
     framework: Framework | None = None
     """Trajectory framework (default hgcil); vanilla = SAC tracking p_h with no trajectory learning."""
     action_space: Literal["P-9", "P-14", "P-19", "P-24"] | None = None
@@ -686,12 +693,13 @@ def cmd_train(a: Train) -> int:
     wb = loggers.WandbSettings(project=a.wandb_project, mode=a.wandb_mode) if a.wandb else None
     try:
         if a.resume is not None:
-            if _train_overrides(a) or a.preset != "cpu" or a.out != pathlib.Path("runs/train"):
+            if (_train_overrides(a) or a.preset != "cpu" or a.out != pathlib.Path("runs/train")
+                    or a.task != "l_insertion"):
                 raise SystemExit("error: --resume continues a run with its own config.json; pass no other flags "
                                  "(but --wandb)")
             res = runs.resume(a.resume, wandb=wb)
         else:
-            cfg = train.make_config(a.preset, _train_overrides(a))
+            cfg = train.make_config(a.preset, _train_overrides(a), task=a.task)
             res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv}, wandb=wb)
     except runs.RunError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -767,12 +775,12 @@ def cmd_demos_generate(a: DemosGenerate) -> int:
     if a.n < 1 or not 0 <= a.n_validation < a.n:
         raise SystemExit("error: need n >= 1 and 0 <= n-validation < n")
     cfg = demos.DemoGenConfig(n_demos=a.n, n_validation=a.n_validation, source=a.source)
-    print(f"generating {a.n} {a.source} demonstrations (seed {a.seed}) ...", flush=True)
-    ds = demos.generate(a.seed, cfg)
+    print(f"generating {a.n} {a.source} demonstrations of {a.task} (seed {a.seed}) ...", flush=True)
+    ds = demos.generate(a.seed, cfg, task=a.task)
     paths = demos.save(ds, a.out, a.format)
     print(f"wrote {len(paths)} files to {a.out}")
     if a.plot:
-        demos_io.plot_demos(ds, a.out / "demos.png", f"{a.n} generated demonstrations (seed {a.seed})")
+        demos_io.plot_demos(ds, a.out / "demos.png", f"{a.n} generated {a.task} demonstrations (seed {a.seed})")
         print(f"wrote {a.out / 'demos.png'}")
     return 0
 

@@ -161,11 +161,32 @@ def test_domain_randomisation_resizes_each_task_own_fixture(name):
     assert np.ptp(np.asarray(sys_v.geom_size)[:, part], axis=0).max() == 0.0  # the part itself is not resized
 
 
-def test_training_a_new_task_asks_for_its_demonstrations():
-    import dataclasses
-
+@pytest.mark.parametrize("name", NEW_TASKS)
+def test_the_shipped_demonstrations_of_each_task_are_valid_and_seat(name):
+    from hybrid_assembly.imitation import demos_io
     from hybrid_assembly.learning import train
 
-    cfg = dataclasses.replace(train.make_config("tiny"), env=envs.default_config("hdmi"))
+    folder = train.demos_folder(name)
+    assert folder.name == name and demos_io.validate(folder) == []
+    ds = demos_io.load_dir(folder)
+    assert len(ds) == 10 and [d.meta["split"] for d in ds].count("validation") == 2
+    for d in ds:
+        assert d.meta["task"] == name and d.rate_hz == pytest.approx(250.0)
+        assert np.linalg.norm(d.pose[-1, :3]) < envs.default_config(name).goal_tol_pos
+    starts = np.stack([d.pose[0] for d in ds])
+    assert starts[:, 0].std() > 0.002 and starts[:, 2].std() > 0.002  # start poses differ
+    # A run of the task trains its skill on them, not on the L insertion's.
+    cfg = train.make_config("tiny", task=name)
+    assert type(cfg.env.scene).task == name and len(train.load_demos(cfg)[0]) == 8
+
+
+def test_a_task_without_demonstrations_is_refused(tmp_path, monkeypatch):
+    import typing
+
+    from hybrid_assembly import cli
+    from hybrid_assembly.learning import train
+
+    assert set(typing.get_args(cli.Task)) == set(envs.names())
+    monkeypatch.setattr(train.paths, "ASSETS_DIR", tmp_path)
     with pytest.raises(ValueError, match="no demonstrations are shipped for the 'hdmi' task"):
-        train.load_demos(cfg)
+        train.load_demos(train.make_config("tiny", task="hdmi"))

@@ -63,8 +63,7 @@ class TrainConfig:
     skill_path: str | None = dataclasses.field(default=None, metadata=_LOOP)
     """A trained skill policy folder (``hybrid-assembly skill train``) instead of training one."""
     demos: str | None = dataclasses.field(default=None, metadata=_LOOP)
-    """Demonstration folder (default: the packaged ``assets/demos``, the L insertion's; other
-    tasks need one given)."""
+    """Demonstration folder (default: the task's shipped set, :func:`demos_folder`)."""
     sac: sac.SACConfig = sac.SACConfig(init_alpha=0.1, actor_init_scale=0.01, critic_layer_norm=True)
     """SAC hyperparameters. Ours differ from the SAC paper's defaults (``SACConfig()``) in three
     places, each measured on the CPU (README, Force learning): the actor starts at action 0 (the
@@ -166,13 +165,15 @@ PRESETS: dict[str, dict[str, Any]] = {
 steps, 16 updates of 512 per step)."""
 
 
-def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None) -> TrainConfig:
-    """A :class:`TrainConfig` from a preset and dotted-path overrides."""
+def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None, task: str = "l_insertion") -> TrainConfig:
+    """A :class:`TrainConfig` for ``task`` (``envs.names()``: its env config is the starting
+    point) from a preset and dotted-path overrides."""
     from hybrid_assembly import configs
 
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-    return configs.override(configs.override(TrainConfig(), PRESETS[preset]), overrides or {})
+    base = TrainConfig() if task == "l_insertion" else TrainConfig(env=envs.default_config(task))
+    return configs.override(configs.override(base, PRESETS[preset]), overrides or {})
 
 
 # ----------------------------------------------------------------------------- state
@@ -416,12 +417,17 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
 # ----------------------------------------------------------------------------- trajectory level
 
 
+def demos_folder(task: str) -> pathlib.Path:
+    """The shipped demonstrations of ``task``: ``assets/demos`` (the L insertion) or
+    ``assets/demos/<task>``."""
+    folder = paths.ASSETS_DIR / "demos" if task == "l_insertion" else paths.ASSETS_DIR / "demos" / task
+    if not any(folder.glob("*.npz")):
+        raise ValueError(f"no demonstrations are shipped for the {task!r} task ({folder}); pass --set demos=DIR")
+    return folder
+
+
 def load_demos(cfg: TrainConfig) -> tuple[list, list]:
-    task = type(cfg.env.scene).task
-    if not cfg.demos and task != "l_insertion":
-        raise ValueError(f"no demonstrations are shipped for the {task!r} task yet (assets/demos holds the L "
-                         f"insertion's); pass --set demos=DIR")
-    folder = pathlib.Path(cfg.demos) if cfg.demos else paths.ASSETS_DIR / "demos"
+    folder = pathlib.Path(cfg.demos) if cfg.demos else demos_folder(type(cfg.env.scene).task)
     return skill.split_demos(demos_io.load_dir(folder))
 
 
