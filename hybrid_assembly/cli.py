@@ -700,7 +700,13 @@ def cmd_train(a: Train) -> int:
             res = runs.resume(a.resume, wandb=wb)
         else:
             cfg = train.make_config(a.preset, _train_overrides(a), task=a.task)
-            res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv}, wandb=wb)
+            init = None
+            if cfg.init_policy is not None:  # another task's policy is accepted here, as an initialisation
+                try:
+                    init = bundle.load(cfg.init_policy).policy
+                except (bundle.BundleError, FileNotFoundError) as e:
+                    raise runs.RunError(f"init_policy: {e}") from None
+            res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv}, wandb=wb, init_policy=init)
     except runs.RunError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

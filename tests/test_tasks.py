@@ -190,3 +190,47 @@ def test_a_task_without_demonstrations_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(train.paths, "ASSETS_DIR", tmp_path)
     with pytest.raises(ValueError, match="no demonstrations are shipped for the 'hdmi' task"):
         train.load_demos(train.make_config("tiny", task="hdmi"))
+
+
+def test_sac_starts_from_another_task_policy(tmp_path):
+    """The paper starts tasks 2 and 3 from the L insertion's policy: the initial state's actor
+    and normaliser are the shipped L bundle's (same actions on the same observations), and a
+    policy that does not fit is refused, naming what differs, before anything is written."""
+    import dataclasses
+
+    from hybrid_assembly.deployment import bundle
+    from hybrid_assembly.learning import policy as policy_lib
+    from hybrid_assembly.learning import runs, sac, train
+
+    shipped = train.paths.ASSETS_DIR / "bundles" / "hgcil_sac_p14"
+    b = bundle.load(shipped)
+    cfg = train.make_config("cpu", {"init_policy": str(shipped)}, task="hdmi")
+    n_seeds, obs, act = 2, b.policy.obs_size, b.policy.action_size
+    fresh = jax.vmap(lambda k: sac.init(k, obs, act, cfg.sac))(jax.random.split(jax.random.PRNGKey(0), n_seeds))
+    stats = jax.vmap(lambda _: policy_lib.RunningStats.create(obs))(jnp.arange(n_seeds))
+    ts = train.TrainState(sac=fresh, buffer=None, obs_stats=stats, env_state=None, ep_return=None, key=None,
+                          env_steps=None, epoch=None, eval_keys=None)
+    ts = train.start_from(cfg, ts, b.policy)
+    x = jnp.asarray(np.random.default_rng(0).normal(size=(5, obs)), jnp.float32)
+    for seed in range(n_seeds):
+        one = jax.tree.map(lambda v, seed=seed: None if v is None else v[seed], ts)
+        np.testing.assert_allclose(train.policy_of(cfg, one).act(x), b.policy.act(x), atol=1e-5)
+        assert float(one.obs_stats.count) == cfg.init_obs_weight
+    small = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, hidden=(32, 32)))
+    with pytest.raises(runs.RunError, match=r"actor hidden layers \(256, 256\) \(this run: \(32, 32\)\)"):
+        runs.start(small, tmp_path / "bad", log=lambda s: None, init_policy=b.policy)
+    with pytest.raises(runs.RunError, match="pass the loaded policy"):
+        runs.start(cfg, tmp_path / "bad2", log=lambda s: None)
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "bad2").exists()
+
+
+@pytest.mark.slow
+def test_a_run_of_the_hdmi_task_starts_from_the_l_policy(tmp_path):
+    """End to end through the CLI: a tiny HDMI run from the shipped L bundle trains and exports."""
+    from hybrid_assembly import cli
+    from hybrid_assembly.learning import train
+
+    shipped = train.paths.ASSETS_DIR / "bundles" / "hgcil_sac_p14"
+    rc = cli.main(["train", "--task", "hdmi", "--preset", "tiny", "--out", str(tmp_path / "run"), "--set",
+                   f"init_policy={shipped}", "sac.hidden=[256,256]", "total_steps=16"])
+    assert rc == 0 and (tmp_path / "run" / "bundle" / "bundle.json").exists()

@@ -33,7 +33,7 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
-from hybrid_assembly import configs
+from hybrid_assembly import configs, envs
 from hybrid_assembly.imitation import skill
 from hybrid_assembly.learning import loggers, train
 from hybrid_assembly.learning.policy import Policy
@@ -436,10 +436,13 @@ def read_config(run_dir: pathlib.Path) -> tuple[train.TrainConfig, dict]:
 
 def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None,
           command: dict | None = None, max_wall_s: float | None = None,
-          wandb: loggers.WandbSettings | None = None) -> RunResult:
+          wandb: loggers.WandbSettings | None = None, init_policy=None) -> RunResult:
     """Begin a run in ``out`` (which must not hold one) and train; see :func:`resume`.
 
-    ``wandb`` also logs to Weights & Biases (the ``[wandb]`` extra; offline by default)."""
+    ``wandb`` also logs to Weights & Biases (the ``[wandb]`` extra; offline by default).
+    ``init_policy`` (a :class:`hybrid_assembly.learning.policy.Policy`, e.g. a loaded bundle's
+    ``.policy``) starts SAC's actor and normaliser from it; ``cfg.init_policy`` names where it
+    came from and is required with it (the CLI loads the bundle it names)."""
     out = pathlib.Path(out)
     if (out / "config.json").exists():
         raise RunError(f"{out} already holds a run; continue it with hybrid-assembly train --resume {out}, or choose "
@@ -451,12 +454,21 @@ def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] 
         raise RunError(f"demonstration folder {cfg.demos} not found")
     if wandb is not None:
         loggers.require_wandb()
+    if (cfg.init_policy is None) != (init_policy is None):
+        raise RunError("init_policy names the bundle a run starts from: pass the loaded policy with it "
+                       "(hybrid-assembly train --set init_policy=BUNDLE loads it)")
+    if init_policy is not None:
+        env = envs.load("l_insertion", config=cfg.env)
+        try:
+            train.check_init_policy(cfg, init_policy, env.observation_size, env.action_size)
+        except ValueError as e:
+            raise RunError(f"{cfg.init_policy}: {e}") from None
     out.mkdir(parents=True, exist_ok=True)
     info = bench.environment_info()
     (out / "config.json").write_text(json.dumps({"format": RUN_FORMAT, "version": RUN_VERSION,
                                                  "config": configs.to_dict(cfg), "command": command or {},
                                                  "environment": info}, indent=1, default=str))
-    return _run(cfg, out, log, max_epochs, resume=False, max_wall_s=max_wall_s, wandb=wandb)
+    return _run(cfg, out, log, max_epochs, resume=False, max_wall_s=max_wall_s, wandb=wandb, init_policy=init_policy)
 
 
 def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None,
@@ -494,7 +506,7 @@ def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
 
 
 def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume: bool,
-         max_wall_s: float | None = None, wandb: loggers.WandbSettings | None = None) -> RunResult:
+         max_wall_s: float | None = None, wandb: loggers.WandbSettings | None = None, init_policy=None) -> RunResult:
     t0 = time.perf_counter()
     mngr = _manager(run_dir, cfg.keep_checkpoints)
     latest = mngr.latest_step()
@@ -527,6 +539,9 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
         log(f"resuming from epoch {start_epoch} ({history[-1]['env_steps'] if history else 0} env steps per seed)")
     else:
         ts = trainer.init(cfg.seed)
+        if init_policy is not None:
+            ts = jax.device_put(train.start_from(cfg, ts, init_policy), trainer.shardings)
+            log(f"SAC's actor and normaliser start from {cfg.init_policy}")
         history, start_epoch, wall_offset, first = [], 0, 0.0, None
     writer = loggers.Loggers(run_dir, wandb)
     writer.config(configs.to_dict(cfg))

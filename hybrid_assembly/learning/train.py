@@ -60,6 +60,15 @@ class TrainConfig:
     """n: policy steps between HGCIL sub-goals."""
     skill: skill.SkillConfig = skill.SkillConfig(steps=5_000, eval_every=1_000)
     """Skill-policy training when no ``skill_path`` is given (its method follows the framework)."""
+    init_policy: str | None = dataclasses.field(default=None, metadata=_LOOP)
+    """A policy bundle whose actor and observation normaliser SAC starts from, instead of the
+    actor at action 0 (the paper starts tasks 2 and 3 from the L insertion's learned policy):
+    ``hybrid-assembly train --set init_policy=assets/bundles/hgcil_sac_p14``. Its sizes must fit
+    (every task has the same observation and action layout); another task's policy is
+    accepted only here, as an initialisation. The critics start fresh."""
+    init_obs_weight: float = dataclasses.field(default=10_000.0, metadata=_LOOP)
+    """How many observations the initial policy's normaliser counts for in the running
+    statistics (so the new task's observations move it gradually)."""
     skill_path: str | None = dataclasses.field(default=None, metadata=_LOOP)
     """A trained skill policy folder (``hybrid-assembly skill train``) instead of training one."""
     demos: str | None = dataclasses.field(default=None, metadata=_LOOP)
@@ -202,6 +211,34 @@ class TrainState:
 EPISODE_KEYS = ("episodes", "return_sum", "successes", "force_violations")
 EVAL_KEYS = ("return", "success", "time_to_insert", "peak_force", "max_peak_force", "force_violation", "ik_fail",
              "jvel_limited", "episode_steps")
+
+
+def check_init_policy(cfg: TrainConfig, init: Policy, obs_size: int, action_size: int) -> None:
+    """Raise ``ValueError`` naming what of policy ``init`` does not fit a run of ``cfg`` whose
+    env has these observation and action sizes."""
+    want = (obs_size, action_size, tuple(cfg.sac.hidden), bool(cfg.normalize_obs))
+    got = (init.obs_size, int(init.action_size), tuple(init.hidden), bool(init.normalize))
+    names = ("observation size", "action size", "actor hidden layers", "observation normalisation")
+    bad = [f"{n} {g} (this run: {w})" for n, w, g in zip(names, want, got) if w != g]
+    if bad:
+        raise ValueError(f"the initial policy does not fit this run: {', '.join(bad)}")
+
+
+def start_from(cfg: TrainConfig, ts: TrainState, init: Policy) -> TrainState:
+    """``ts`` (a run's initial state, seeds on the leading axis) with every seed's actor and
+    observation statistics taken from policy ``init`` (:attr:`TrainConfig.init_policy`); raises
+    ``ValueError`` naming what does not fit."""
+    check_init_policy(cfg, init, int(ts.obs_stats.mean.shape[-1]), int(ts.sac.action_size))
+    n = ts.obs_stats.mean.shape[0]
+
+    def per_seed(x):
+        return jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x))
+
+    w = jnp.asarray(cfg.init_obs_weight, jnp.float32)
+    stats = RunningStats(count=per_seed(w), mean=per_seed(init.norm.mean),
+                         m2=per_seed(jnp.square(init.norm.std) * (w - 1.0)))
+    actor = jax.tree.map(lambda a, b: per_seed(b).astype(a.dtype), ts.sac.actor_params, init.actor_params)
+    return ts.replace(sac=ts.sac.replace(actor_params=actor), obs_stats=stats)
 
 
 def policy_of(cfg: TrainConfig, ts: TrainState) -> Policy:
