@@ -523,6 +523,8 @@ class DeployRun:
     """Write the first episode as a video (.gif, or .mp4 with the [video] extra); simulated robot only."""
     compare: pathlib.Path | None = None
     """A second bundle (e.g. the initial policy) run from the same start for the Fig. 8 side-by-side."""
+    task: Task | None = None
+    """The task of the cell to deploy on (default: the bundle's); a bundle of another task is refused."""
     fixture: pathlib.Path | None = None
     """The fixture's measured pose in the robot base frame, a JSON file {"position": [x, y, z], "quaternion": [w, x, y, z]}
     (or "rpy": [r, p, y]); default: the model's, as in training."""
@@ -585,7 +587,8 @@ def cmd_deploy_run(a: DeployRun) -> int:
         b = bundle.load(a.bundle)
         fixture = deploy.FixtureCalibration.load(a.fixture) if a.fixture is not None else None
         robot = deploy.URRtdeRobot(a.host) if a.robot == "ur-rtde" else None
-        dep = deploy.Deployer(b, robot, deploy.DeployConfig(fixture=fixture))
+        task = a.task or type(b.env_config.scene).task  # --compare must be a policy of the same task
+        dep = deploy.Deployer(b, robot, deploy.DeployConfig(fixture=fixture, task=task))
         compare = deploy.Deployer(bundle.load(a.compare), config=dep.config) if a.compare is not None else None
     except (bundle.BundleError, RuntimeError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -63,7 +63,10 @@ def test_mismatched_bundles_are_refused(tiny_bundle):
         deploy.check_bundle(b.replace(meta={**b.meta, "env": {**b.meta["env"], "n_substeps": 20}}), deploy.DeployConfig())
     with pytest.raises(bundle.BundleError, match="robot model"):
         deploy.check_bundle(b, deploy.DeployConfig(model_sha256="0" * 64))
-    deploy.check_bundle(b, deploy.DeployConfig(action_space="P-14"))  # the matching one passes
+    # A policy of another task: refused by that task's deployment (it may only initialise training).
+    with pytest.raises(bundle.BundleError, match="task: the bundle is a l_insertion policy, this cell is hdmi"):
+        deploy.check_bundle(b, deploy.DeployConfig(task="hdmi"))
+    deploy.check_bundle(b, deploy.DeployConfig(action_space="P-14", task="l_insertion"))  # the matching one passes
 
 
 def test_hard_wrench_limit_stops_at_once(tiny_bundle):

@@ -56,6 +56,10 @@ class DeployConfig:
     """Controller ranges the robot side is set up for (None: accept the bundle's)."""
     model_sha256: str | None = None
     """Digest of the robot model the wrapper drives (None: the model the bundle's scene builds)."""
+    task: str | None = None
+    """The task of the cell this deployment drives (``envs.names()``; None: the bundle's own).
+    A policy of another task is refused: it can only start a run of this one
+    (``train --set init_policy=BUNDLE``)."""
     hard_force_limit: float = 45.0
     """Measured force that stops the arm at once [N]."""
     hard_torque_limit: float = 4.5
@@ -83,6 +87,10 @@ def check_bundle(b: bundle_lib.Bundle, cfg: DeployConfig) -> None:
     if cfg.gains is not None and env_cfg.gains != cfg.gains:
         fields = [f.name for f in dataclasses.fields(cfg.gains) if getattr(cfg.gains, f.name) != getattr(env_cfg.gains, f.name)]
         diffs.append(f"controller ranges differ in {fields}")
+    task = type(env_cfg.scene).task
+    if cfg.task is not None and cfg.task != task:
+        diffs.append(f"task: the bundle is a {task} policy, this cell is {cfg.task} (another task's policy can only "
+                     f"initialise training: train --task {cfg.task} --set init_policy=BUNDLE)")
     if b.meta.get("model_sha256") is not None:
         want = cfg.model_sha256 or scene_lib.model_digest(env_cfg.scene)
         if b.meta["model_sha256"] != want:
