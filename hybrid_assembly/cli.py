@@ -285,8 +285,10 @@ class SkillTrain:
 
     method: SkillMethod = "hgcil"
     """hgcil: (p, p_h) -> sub-goal; gcbc: (p, goal) -> next pose; bc: p -> next pose."""
-    demos: pathlib.Path = ASSETS_DIR / "demos"
-    """Folder of demonstrations; 'split: validation' files are held out."""
+    task: Task = "l_insertion"
+    """Task whose shipped demonstrations are the default."""
+    demos: pathlib.Path | None = None
+    """Folder of demonstrations (default: the task's shipped set); 'split: validation' files are held out."""
     steps: int = 10_000
     """Gradient steps (batch 256)."""
     out: pathlib.Path | None = None
@@ -301,8 +303,10 @@ class SkillEval:
 
     policy: pathlib.Path = pathlib.Path("runs/skill/hgcil")
     """Folder written by 'skill train'."""
-    demos: pathlib.Path = ASSETS_DIR / "demos"
-    """Demonstrations: the trials start around the first training demo's start."""
+    task: Task = "l_insertion"
+    """Task (registered env) to run the trials in."""
+    demos: pathlib.Path | None = None
+    """Demonstrations (default: the task's shipped set): the trials start around the first training demo's start."""
     trials: int = 20
     """Trials (start poses +-10 mm x, z, +-6 deg theta)."""
     collisions: bool = False
@@ -813,7 +817,9 @@ def cmd_demos_plot(a: DemosPlot) -> int:
 def cmd_skill_train(a: SkillTrain) -> int:
     from hybrid_assembly.imitation import demos_io, skill
 
-    ds = demos_io.load_dir(a.demos)
+    from hybrid_assembly.learning import train as train_lib
+
+    ds = demos_io.load_dir(a.demos or train_lib.demos_folder(a.task))
     train, val = skill.split_demos(ds)
     cfg = skill.SkillConfig(method=a.method, steps=a.steps, eval_every=max(1, min(1000, a.steps // 5)), seed=a.seed)
     out = a.out or pathlib.Path("runs/skill") / a.method
@@ -832,9 +838,11 @@ def cmd_skill_eval(a: SkillEval) -> int:
     from hybrid_assembly import envs
     from hybrid_assembly.imitation import demos_io, hierarchy, skill
 
+    from hybrid_assembly.learning import train as train_lib
+
     pol = skill.load(a.policy)
-    train, _ = skill.split_demos(demos_io.load_dir(a.demos))
-    env = envs.load("l_insertion", config_overrides={
+    train, _ = skill.split_demos(demos_io.load_dir(a.demos or train_lib.demos_folder(a.task)))
+    env = envs.load(a.task, config_overrides={
         "start_pose": tuple(float(v) for v in train[0].pose[0]), "collisions": a.collisions,
         "ft_noise_std": (0.0, 0.0), "episode_length": 501})
     print(f"evaluating {pol.config.method} from {a.policy}: {a.trials} trials, collisions "
