@@ -52,6 +52,33 @@ class Pair:
                 f'friction="{friction} {friction} 0.005 0.0001 0.0001"{extra}/>')
 
 
+@dataclasses.dataclass(frozen=True)
+class CellConfig:
+    """What every task's cell shares: where the fixture stands and how MuJoCo solves the cell.
+    Each task's scene config extends it with its geometry."""
+
+    fixture_pos: tuple[float, float, float] = (-0.30, -0.13105, 0.20)
+    """Fixture (task frame) origin in the robot base frame [m]."""
+    timestep: float = 0.002
+    """Physics step [s] (the controller runs once per step at 500 Hz)."""
+    solver: str = "Newton"
+    """MuJoCo constraint solver."""
+    iterations: int = 4
+    """Solver iterations (see benchmarks/solver_sweep.py for how this was chosen)."""
+    ls_iterations: int = 6
+    """Line-search iterations."""
+    cone: str = "pyramidal"
+    """Friction cone."""
+    collisions: bool = True
+    """Part-fixture contacts on; off reproduces the paper's trajectory-score test (Result 3)."""
+    max_contact_points: int = -1
+    """MJX only: keep at most this many contacts (the deepest) per step; -1 keeps all."""
+
+    def cell_options(self) -> dict:
+        """These fields as :func:`cell_xml`'s keyword arguments."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(CellConfig)}
+
+
 class Scene(Protocol):
     """What a task's scene config provides (see ``envs/l_insertion/scene.py``)."""
 

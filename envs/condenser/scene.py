@@ -59,7 +59,7 @@ SEGMENT_SPEEDS = (0.02, 0.01, 0.004, 0.003, 0.003, 0.003)
 
 
 @dataclasses.dataclass(frozen=True)
-class CondenserScene:
+class CondenserScene(cell.CellConfig):
     """Geometry and solver parameters of the condenser cell (SI units)."""
 
     clearance: float = 0.0008
@@ -92,24 +92,8 @@ class CondenserScene:
     """Distance from the flange to the top of the body along the flange axis [m]."""
     part_mass: float = 0.06
     """Mass of the condenser [kg]."""
-    fixture_pos: tuple[float, float, float] = (-0.30, -0.13105, 0.20)
-    """Fixture (task frame) origin in the robot base frame [m]."""
     friction: float = 0.3
     """Sliding friction coefficient of the part-fixture pairs."""
-    timestep: float = 0.002
-    """Physics step [s] (the controller runs once per step at 500 Hz)."""
-    solver: str = "Newton"
-    """MuJoCo constraint solver."""
-    iterations: int = 4
-    """Solver iterations."""
-    ls_iterations: int = 6
-    """Line-search iterations."""
-    cone: str = "pyramidal"
-    """Friction cone."""
-    collisions: bool = True
-    """Part-fixture contacts on."""
-    max_contact_points: int = -1
-    """MJX only: keep at most this many contacts (the deepest) per step; -1 keeps all."""
 
     task: ClassVar[str] = "condenser"
 
@@ -178,9 +162,7 @@ class CondenserScene:
             model="ur3e_condenser_assembly", part=self.part_boxes(), fixture=self.fixture_boxes(),
             pairs=self.contact_pairs(), part_offset=self.grasp_offset + self.body_height,
             inertial_pos=(self.body_thickness / 2, 0.0, self.body_height / 2), part_mass=self.part_mass,
-            fixture_pos=self.fixture_pos, friction=self.friction, timestep=self.timestep, solver=self.solver,
-            iterations=self.iterations, ls_iterations=self.ls_iterations, cone=self.cone, collisions=self.collisions,
-            max_contact_points=self.max_contact_points, floor_z=-self.slot_depth, part_rgba="0.2 0.35 0.8 1",
+            friction=self.friction, **self.cell_options(), floor_z=-self.slot_depth, part_rgba="0.2 0.35 0.8 1",
             fixture_rgba="0.25 0.25 0.28 1")
 
     # ---------------------------------------------------------------- the scripted path

@@ -49,7 +49,7 @@ FIXTURE_GEOMS = ("fix_floor",) + WALLS + ("obstacle",) + SPRINGS
 
 
 @dataclasses.dataclass(frozen=True)
-class HDMIScene:
+class HDMIScene(cell.CellConfig):
     """Geometry and solver parameters of the HDMI cell (SI units)."""
 
     clearance: float = 0.0004
@@ -88,24 +88,8 @@ class HDMIScene:
     """Distance from the flange to the top of the plug body along the flange axis [m]."""
     part_mass: float = 0.02
     """Mass of the plug [kg]."""
-    fixture_pos: tuple[float, float, float] = (-0.30, -0.13105, 0.20)
-    """Fixture (task frame) origin in the robot base frame [m]."""
     friction: float = 0.5
     """Sliding friction coefficient of the part-fixture pairs."""
-    timestep: float = 0.002
-    """Physics step [s] (the controller runs once per step at 500 Hz)."""
-    solver: str = "Newton"
-    """MuJoCo constraint solver."""
-    iterations: int = 4
-    """Solver iterations."""
-    ls_iterations: int = 6
-    """Line-search iterations."""
-    cone: str = "pyramidal"
-    """Friction cone."""
-    collisions: bool = True
-    """Part-fixture contacts on."""
-    max_contact_points: int = -1
-    """MJX only: keep at most this many contacts (the deepest) per step; -1 keeps all."""
 
     task: ClassVar[str] = "hdmi"
 
@@ -182,9 +166,7 @@ class HDMIScene:
             model="ur3e_hdmi_insertion", part=self.part_boxes(), fixture=self.fixture_boxes(),
             pairs=self.contact_pairs(), part_offset=self.grasp_offset + self.height,
             inertial_pos=(0.0, 0.0, self.tip_length + self.body_height / 2), part_mass=self.part_mass,
-            fixture_pos=self.fixture_pos, friction=self.friction, timestep=self.timestep, solver=self.solver,
-            iterations=self.iterations, ls_iterations=self.ls_iterations, cone=self.cone, collisions=self.collisions,
-            max_contact_points=self.max_contact_points, part_rgba="0.15 0.15 0.18 1", fixture_rgba="0.35 0.6 0.35 1")
+            friction=self.friction, **self.cell_options(), part_rgba="0.15 0.15 0.18 1", fixture_rgba="0.35 0.6 0.35 1")
 
     # ---------------------------------------------------------------- the scripted path
     def insertion_waypoints(self) -> tuple[tuple[float, float, float], ...]:

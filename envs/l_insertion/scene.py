@@ -58,7 +58,7 @@ CONTACT_PAIRS = tuple(
 
 
 @dataclasses.dataclass(frozen=True)
-class SceneConfig:
+class SceneConfig(cell.CellConfig):
     """Geometry and solver parameters of the L-insertion cell (SI units)."""
 
     clearance: float = 0.001
@@ -85,24 +85,8 @@ class SceneConfig:
     """Thickness of the end and side walls [m]."""
     grasp_offset: float = 0.005
     """Distance from the flange to the top of L's leg along the flange axis [m]."""
-    fixture_pos: tuple[float, float, float] = (-0.30, -0.13105, 0.20)
-    """Fixture (task frame) origin in the robot base frame [m]."""
     friction: float = 0.3
     """Sliding friction coefficient of the part-fixture pairs."""
-    timestep: float = 0.002
-    """Physics step [s] (the controller runs once per step at 500 Hz)."""
-    solver: str = "Newton"
-    """MuJoCo constraint solver."""
-    iterations: int = 4
-    """Solver iterations (see benchmarks/solver_sweep.py for how this was chosen)."""
-    ls_iterations: int = 6
-    """Line-search iterations."""
-    cone: str = "pyramidal"
-    """Friction cone."""
-    collisions: bool = True
-    """Part-fixture contacts on; off reproduces the paper's trajectory-score test (Result 3)."""
-    max_contact_points: int = -1
-    """MJX only: keep at most this many contacts (the deepest) per step; -1 keeps all 36."""
 
     def __post_init__(self):
         if not 0.0 < self.clearance <= 0.005:
@@ -173,9 +157,7 @@ def scene_xml(cfg: SceneConfig = SceneConfig()) -> str:
         model="ur3e_l_insertion", part=part_boxes(cfg), fixture=fixture_boxes(cfg),
         pairs=tuple(cell.Pair(a, b) for a, b in CONTACT_PAIRS), part_offset=cfg.grasp_offset + cfg.leg_height,
         inertial_pos=(cfg.leg_thickness, 0.0, cfg.leg_height / 2), part_mass=cfg.part_mass,
-        fixture_pos=cfg.fixture_pos, friction=cfg.friction, timestep=cfg.timestep, solver=cfg.solver,
-        iterations=cfg.iterations, ls_iterations=cfg.ls_iterations, cone=cfg.cone, collisions=cfg.collisions,
-        max_contact_points=cfg.max_contact_points)
+        friction=cfg.friction, **cfg.cell_options())
 
 
 def build_model(cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
