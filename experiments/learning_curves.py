@@ -94,27 +94,67 @@ def _label(v: sweep.Variant) -> str:
     return " ".join(str(x) for x in v.overrides.values()) or "base"
 
 
+def run_curves(run_dir: pathlib.Path, seeds, a: float) -> list[list[dict]]:
+    """Per seed of ``seeds``: the evaluation rows of the run in ``run_dir`` (its
+    ``metrics.csv``), numbers as floats, with EMA columns added."""
+    with open(pathlib.Path(run_dir) / "metrics.csv") as f:
+        hist = [r for r in csv.DictReader(f) if r["eval_success"] not in ("", "nan")]
+    out = []
+    for seed in seeds:
+        rs = [{k: (float(x) if k not in ("seed",) else int(x)) for k, x in r.items()} for r in hist
+              if int(r["seed"]) == seed]
+        succ, ret = ema(np.array([r["eval_success"] for r in rs]), a), ema(np.array([r["eval_return"] for r in rs]), a)
+        for r, sv, q in zip(rs, succ, ret):
+            r["eval_success_ema"], r["eval_return_ema"] = float(sv), float(q)
+        out.append(rs)
+    return out
+
+
+def _write_csv(path: pathlib.Path, curves: dict[str, list[list[dict]]]) -> None:
+    keys = ("env_steps", "wall_s", "eval_success", "eval_return", "eval_success_ema", "eval_return_ema")
+    rows = [{"variant": label, "seed": r["seed"], **{k: (int(r[k]) if k == "env_steps" else r[k]) for k in keys}}
+            for label, seeds in curves.items() for rs in seeds for r in rs]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader(); w.writerows(rows)
+
+
 def write_curves(out: pathlib.Path, variants, a: float) -> dict[str, list[list[dict]]]:
     """Per variant, per seed: the evaluation rows of its run with EMA columns added."""
     curves: dict[str, list[list[dict]]] = {}
-    rows_out = []
     for v in variants:
-        with open(out / v.name / "metrics.csv") as f:
-            hist = [r for r in csv.DictReader(f) if r["eval_success"] not in ("", "nan")]
-        for i in range(v.config.num_seeds):
-            rs = [{k: (float(x) if k not in ("seed",) else int(x)) for k, x in r.items()} for r in hist
-                  if int(r["seed"]) == v.config.seed + i]
-            succ, ret = ema(np.array([r["eval_success"] for r in rs]), a), ema(np.array([r["eval_return"] for r in rs]), a)
-            for r, s, q in zip(rs, succ, ret):
-                r["eval_success_ema"], r["eval_return_ema"] = float(s), float(q)
-                rows_out.append({"variant": _label(v), "seed": r["seed"], "env_steps": int(r["env_steps"]),
-                                 "wall_s": r["wall_s"], "eval_success": r["eval_success"], "eval_return": r["eval_return"],
-                                 "eval_success_ema": r["eval_success_ema"], "eval_return_ema": r["eval_return_ema"]})
-            curves.setdefault(_label(v), []).append(rs)
-    with open(out / "curves.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows_out[0]))
-        w.writeheader(); w.writerows(rows_out)
+        seeds = range(v.config.seed, v.config.seed + v.config.num_seeds)
+        curves.setdefault(_label(v), []).extend(run_curves(out / v.name, seeds, a))
+    _write_csv(out / "curves.csv", curves)
     return curves
+
+
+def compare_runs(out: pathlib.Path, runs: list[tuple[str, pathlib.Path]], a: float = 0.6,
+                 title: str = "runs compared") -> pathlib.Path:
+    """Learning curves of finished or running runs side by side (e.g. a task trained from scratch
+    and from another task's policy): ``curves.png`` (EMA, seed range shaded), ``curves.csv``
+    and ``final.csv`` (per run: evaluations, best and last deterministic success, first env steps
+    at the best) in ``out``."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    curves: dict[str, list[list[dict]]] = {}
+    for label, run_dir in runs:
+        cfg = json.loads((pathlib.Path(run_dir) / "config.json").read_text())["config"]
+        seeds = range(int(cfg.get("seed", 0)), int(cfg.get("seed", 0)) + int(cfg.get("num_seeds", 1)))
+        curves[label] = run_curves(run_dir, seeds, a)
+        if not any(curves[label]):
+            raise ValueError(f"{run_dir}: no evaluation rows in metrics.csv yet")
+    _write_csv(out / "curves.csv", curves)
+    plot_curves(out / "curves.png", curves, title)
+    with open(out / "final.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["run", "seed", "evaluations", "best_success", "best_at_env_steps", "last_success", "last_env_steps"])
+        for label, seeds in curves.items():
+            for rs in seeds:
+                best = max(rs, key=lambda r: (r["eval_success"], r["eval_return"]))
+                w.writerow([label, rs[0]["seed"], len(rs), best["eval_success"], int(best["env_steps"]),
+                            rs[-1]["eval_success"], int(rs[-1]["env_steps"])])
+    return out
 
 
 def plot_curves(path: pathlib.Path, curves: dict, title: str) -> None:

@@ -448,6 +448,35 @@ class Sweep:
 
 
 @dataclasses.dataclass(frozen=True)
+class ExperimentCompare:
+    """Learning curves of runs side by side (e.g. a task from scratch and from the L policy)."""
+
+    runs: tuple[pathlib.Path, ...]
+    """Run folders (hybrid-assembly train --out)."""
+    labels: tuple[str, ...] = ()
+    """One label per run (default: the folder names)."""
+    out: pathlib.Path = pathlib.Path("runs/compare")
+    """Folder for curves.png, curves.csv and final.csv."""
+    title: str = "runs compared"
+    """Figure title."""
+
+
+def cmd_experiment_compare(a: ExperimentCompare) -> int:
+    from hybrid_assembly.experiments import learning_curves
+
+    if a.labels and len(a.labels) != len(a.runs):
+        raise SystemExit(f"error: {len(a.labels)} labels for {len(a.runs)} runs")
+    for r in a.runs:
+        if not (r / "metrics.csv").exists():
+            raise SystemExit(f"error: {r} holds no run (no metrics.csv)")
+    labels = a.labels or tuple(r.name for r in a.runs)
+    out = learning_curves.compare_runs(a.out, list(zip(labels, a.runs)), title=a.title)
+    print((out / "final.csv").read_text().rstrip())
+    print(f"wrote {out / 'curves.png'}, curves.csv and final.csv")
+    return 0
+
+
+@dataclasses.dataclass(frozen=True)
 class ExperimentCurves:
     """The paper's Result 1 or 2: SAC learning curves (Fig. 4) over action spaces or frameworks."""
 
@@ -891,6 +920,7 @@ COMMANDS = {
     ("deploy", "stress"): (DeployStress, cmd_deploy_stress),
     ("deploy", "plot"): (DeployPlot, cmd_deploy_plot),
     ("experiment", "result1"): (ExperimentResult1, cmd_experiment_result1),
+    ("experiment", "compare"): (ExperimentCompare, cmd_experiment_compare),
     ("experiment", "result2"): (ExperimentResult2, cmd_experiment_result2),
     ("experiment", "result3"): (ExperimentResult3, cmd_experiment_result3),
     ("experiment", "baselines"): (ExperimentBaselines, cmd_experiment_baselines),
