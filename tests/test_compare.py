@@ -5,9 +5,9 @@ import json
 
 import numpy as np
 import pytest
+from hybrid_assembly.experiments import learning_curves
 
 from hybrid_assembly import cli
-from hybrid_assembly.experiments import learning_curves
 
 
 def _fake_run(path, seeds, success):
