@@ -23,6 +23,6 @@ def test_envs_and_experiments_import_under_the_namespace():
 
     from hybrid_assembly import envs
 
-    assert envs.names() == ["l_insertion"]
+    assert envs.names() == ["condenser", "hdmi", "l_insertion"]
     assert env_lib.__name__ == "hybrid_assembly.envs.l_insertion.env"
     assert pathlib.Path(baselines.__file__).resolve().parent == ROOT / "experiments"
