@@ -32,22 +32,15 @@ Boxes = dict[str, tuple[np.ndarray, np.ndarray]]
 
 @dataclasses.dataclass(frozen=True)
 class Pair:
-    """One part-fixture contact pair. ``margin`` > 0 makes the contact act from that distance
-    on (a soft spring contact, e.g. the HDMI port's shield springs), with ``solref`` /
-    ``solimp`` (MuJoCo's defaults when ``None``) setting how stiff it is."""
+    """One part-fixture contact pair; ``solref`` (MuJoCo's default when ``None``) sets how
+    stiff the contact is (the HDMI port's shield-spring pads are soft)."""
 
     part: str
     fixture: str
-    margin: float = 0.0
     solref: tuple[float, float] | None = None
-    solimp: tuple[float, ...] | None = None
 
     def xml(self, friction: float) -> str:
-        extra = f' margin="{self.margin:.7g}"' if self.margin > 0 else ""
-        if self.solref is not None:
-            extra += ' solref="' + " ".join(f"{v:.7g}" for v in self.solref) + '"'
-        if self.solimp is not None:
-            extra += ' solimp="' + " ".join(f"{v:.7g}" for v in self.solimp) + '"'
+        extra = "" if self.solref is None else ' solref="' + " ".join(f"{v:.7g}" for v in self.solref) + '"'
         return (f'<pair geom1="{self.part}" geom2="{self.fixture}" condim="3" '
                 f'friction="{friction} {friction} 0.005 0.0001 0.0001"{extra}/>')
 
