@@ -61,24 +61,61 @@ def ema(x: np.ndarray, a: float) -> np.ndarray:
     return out
 
 
-def run(which: str, cfg: CurvesConfig, log: Callable[[str], None] = print) -> pathlib.Path:
+def spec_for(which: str, cfg: CurvesConfig, spec_path: pathlib.Path | None = None) -> dict:
+    """The sweep of ``which``: from ``cfg`` (its budget, seeds and overrides on the result's
+    grid), or the sweep file ``spec_path`` as it is (``experiments/result1_paper.json``), whose
+    grid must vary what the result compares."""
     if which not in GRIDS:
         raise ValueError(f"unknown experiment {which!r}; choose one of {sorted(GRIDS)}")
-    out = pathlib.Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if spec_path is not None:
+        spec = sweep.load_spec(spec_path)
+        spec.pop("out", None)
+        grid = spec.get("grid", {})
+        for k, vals in GRIDS[which].items():
+            if sorted(grid.get(k, [])) != sorted(vals):
+                raise ValueError(f"{spec_path}: {which} compares {k} over {vals}; the file's grid has "
+                                 f"{grid.get(k)}")
+        return spec
     base = {"total_steps": cfg.total_steps, **dict(cfg.base)}
     if which == "result2":
         base.setdefault("env.action_space", "P-14")
-    spec = {"base": base, "grid": {**GRIDS[which], "seed": list(range(cfg.seeds))}}
+    return {"base": base, "grid": {**GRIDS[which], "seed": list(range(cfg.seeds))}}
+
+
+def run(which: str, cfg: CurvesConfig, log: Callable[[str], None] = print, spec_path: pathlib.Path | None = None,
+        only: tuple[str, ...] = (), jobs: int = 1, train: bool = True) -> pathlib.Path:
+    """Run (or continue) Result 1 or 2 (``only`` / ``jobs`` as in :func:`sweep.run`; with
+    ``train`` False nothing runs), then draw and tabulate every program that has evaluations,
+    finished or not (a program cut by a time limit is marked ``partial`` with the env steps it
+    reached)."""
+    spec = spec_for(which, cfg, spec_path)
+    out = pathlib.Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
     spec_file = out / "sweep_spec.json"
     spec_file.write_text(json.dumps(spec, indent=1))
-    sweep.run(spec_file, out, log)
     variants = sweep.expand(spec)
+    if train:
+        sweep.run(spec_file, out, log, only=only, jobs=jobs)
+    else:
+        rows = sweep.collect(out, variants, log)
+        if rows:
+            sweep.write_table(out / "results.csv", rows)
     curves = write_curves(out, variants, cfg.ema)
+    if not curves:
+        log(f"no program of {out} has an evaluation yet: no curves")
+        return out
+    finished = {_label(v): (out / v.name / "final.json").exists() for v in variants}
+    total = max(v.config.total_steps for v in variants)
+    for label in list(curves):
+        if not finished[label]:
+            reached = int(min(rs[-1]["env_steps"] for rs in curves[label]))
+            curves[f"{label} (partial, {reached // 1000}K)"] = curves.pop(label)
     plot_curves(out / "curves.png", curves, which)
     finals = [{"variant": v, "seeds": len(rs), "final_success_mean": float(np.mean([r[-1]["eval_success"] for r in rs])),
                "final_success_per_seed": " ".join(f"{r[-1]['eval_success']:.2f}" for r in rs),
-               "final_return_mean": float(np.mean([r[-1]["eval_return"] for r in rs]))}
+               "final_return_mean": float(np.mean([r[-1]["eval_return"] for r in rs])),
+               "best_success_mean": float(np.mean([max(x["eval_success"] for x in r) for r in rs])),
+               "env_steps": int(min(r[-1]["env_steps"] for r in rs)), "budget": total}
               for v, rs in curves.items()]
     with open(out / "final.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(finals[0]))
@@ -123,9 +160,14 @@ def write_curves(out: pathlib.Path, variants, a: float) -> dict[str, list[list[d
     """Per variant, per seed: the evaluation rows of its run with EMA columns added."""
     curves: dict[str, list[list[dict]]] = {}
     for v in variants:
+        if not (out / v.name / "metrics.csv").exists():
+            continue
         seeds = range(v.config.seed, v.config.seed + v.config.num_seeds)
-        curves.setdefault(_label(v), []).extend(run_curves(out / v.name, seeds, a))
-    _write_csv(out / "curves.csv", curves)
+        rs = [r for r in run_curves(out / v.name, seeds, a) if r]
+        if rs:
+            curves.setdefault(_label(v), []).extend(rs)
+    if curves:
+        _write_csv(out / "curves.csv", curves)
     return curves
 
 

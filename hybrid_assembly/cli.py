@@ -445,6 +445,12 @@ class Sweep:
     """Sweep file: {"out": ..., "base": {FIELD: VALUE}, "grid": {FIELD: [VALUES]}} (see docs)."""
     out: pathlib.Path | None = None
     """Sweep folder (default: the file's "out", else runs/sweep)."""
+    only: tuple[str, ...] = ()
+    """Run only the programs whose folder names contain one of these (e.g. framework=gcbc)."""
+    jobs: int = 1
+    """Programs at once, each in its own process on the same device (a GPU at small batches)."""
+    table: bool = True
+    """Write the results table at the end (--no-table: what the parallel children do)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -490,6 +496,16 @@ class ExperimentCurves:
     """Training preset of every variant."""
     set: Assignments = ()
     """More TrainConfig overrides as FIELD=VALUE."""
+    spec: pathlib.Path | None = None
+    """A sweep file for this result instead of --preset/--set/--seeds/--total-steps (e.g.
+    experiments/result1_paper_gpu.json); its grid must vary what the result compares."""
+    only: tuple[str, ...] = ()
+    """Run only the variants whose folder names contain one of these (e.g. framework=gcbc)."""
+    jobs: int = 1
+    """Variants at once, each in its own process on the same device."""
+    train: bool = True
+    """Run the variants (--no-train: only draw and tabulate what --out holds, e.g. after a
+    time limit cut the runs)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -788,7 +804,7 @@ def cmd_checkpoint_show(a: CheckpointShow) -> int:
 def cmd_sweep(a: Sweep) -> int:
     from hybrid_assembly.learning import sweep
 
-    sweep.run(a.config, a.out)
+    sweep.run(a.config, a.out, only=a.only, jobs=a.jobs, table=a.table)
     return 0
 
 
@@ -799,7 +815,7 @@ def _curves(which: str, a: ExperimentCurves) -> int:
     base = {**train.PRESETS[a.preset], **_assignments(a.set)}
     cfg = learning_curves.CurvesConfig(out=a.out, seeds=a.seeds,
                                        total_steps=a.total_steps, base=tuple(base.items()))
-    learning_curves.run(which, cfg)
+    learning_curves.run(which, cfg, spec_path=a.spec, only=a.only, jobs=a.jobs, train=a.train)
     return 0
 
 

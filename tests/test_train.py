@@ -301,6 +301,69 @@ def test_sweep_file_preset_and_example():
     assert all(v.config.total_steps == 100_000 and v.config.num_seeds == 3 and v.config.eval_every == 50 for v in vs)
 
 
+def test_sweep_only_and_result_sweep_files(tmp_path):
+    """--only picks programs by name (a name that matches none is refused, listing them); the
+    committed Result 1/2 sweep files are the paper's grids at its budget; a sweep file that does
+    not vary what a result compares is refused."""
+    from hybrid_assembly.experiments import learning_curves
+    from hybrid_assembly.learning import sweep
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "experiments"
+    cfg = learning_curves.CurvesConfig()
+    r1 = sweep.expand(learning_curves.spec_for("result1", cfg, root / "result1_paper_gpu.json"))
+    assert len(r1) == 8 and {(v.config.env.action_space, v.config.framework) for v in r1} == {
+        (a, f) for a in ("P-9", "P-14", "P-19", "P-24") for f in ("hgcil", "vanilla")}
+    r2 = sweep.expand(learning_curves.spec_for("result2", cfg, root / "result2_paper_gpu.json"))
+    assert [v.config.framework for v in r2] == ["hgcil", "gcbc", "bc", "recorded"]
+    for v in r1 + r2:  # the paper's budget and seeds, one SAC update per env step
+        c = v.config
+        assert c.num_seeds == 3 and c.num_epochs * c.steps_per_epoch_env >= 100_000
+        assert c.updates_per_step == c.num_envs and c.env.action_space in ("P-9", "P-14", "P-19", "P-24")
+    assert all(v.config.env.action_space == "P-14" for v in r2)
+    picked = sweep.select(r2, ["framework=gcbc", "framework=bc_"])
+    assert [v.config.framework for v in picked] == ["gcbc", "bc"]
+    assert sweep.select(r2, []) == r2
+    with pytest.raises(ValueError, match="matches no program.*framework=hgcil_seed=0-2"):
+        sweep.select(r2, ["framework=dagger"])
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"preset": "paper", "grid": {"framework": ["hgcil", "gcbc"], "seed": [0]}}))
+    with pytest.raises(ValueError, match="result2 compares framework"):
+        learning_curves.spec_for("result2", cfg, bad)
+    with pytest.raises(ValueError, match="jobs must be at least 1"):
+        sweep.run(root / "result2_paper_gpu.json", tmp_path / "sw", log=lambda s: None, jobs=0)
+
+
+@pytest.mark.slow
+def test_sweep_parallel_jobs_and_partial_collection(tmp_path, full_run):
+    """Two programs at once (each its own process), then the table; a program with
+    evaluations but no final.json is drawn as partial and left out of the table."""
+    from hybrid_assembly import cli
+    from hybrid_assembly.experiments import learning_curves
+
+    run_dir, _ = full_run
+    spec = {"base": {**{k: list(v) if isinstance(v, tuple) else v for k, v in TINY.items()},
+                     "skill_path": str(run_dir / "full" / "skill")},
+            "grid": {"framework": ["hgcil", "gcbc", "bc", "recorded"], "seed": [0]}}
+    f = tmp_path / "r2.json"
+    f.write_text(json.dumps(spec))
+    out = tmp_path / "r2"
+    lines = []
+    learning_curves.run("result2", learning_curves.CurvesConfig(out=out), log=lines.append, spec_path=f,
+                        only=("framework=hgcil", "framework=recorded"), jobs=2)
+    started = [s for s in lines if s.startswith("sweep: started")]
+    assert len(started) == 2 and sum(s.startswith("sweep: ") and s.endswith(" finished") for s in lines) == 2, lines
+    assert any("epoch    3/3" in s and "framework=recorded" in s for s in lines)  # the children's lines come through
+    assert (out / "framework=hgcil_seed=0.log").exists()
+    rows = (out / "results.csv").read_text().splitlines()
+    assert len(rows) == 3 and any("not finished" in s and "framework=gcbc_seed=0" in s for s in lines)
+    # A program cut before its end: its evaluations so far are drawn and marked partial.
+    (out / "framework=recorded_seed=0" / "final.json").unlink()
+    lines = []
+    assert cli.main(["experiment", "result2", "--spec", str(f), "--out", str(out), "--no-train"]) == 0
+    final = (out / "final.csv").read_text()
+    assert "recorded (partial" in final and "hgcil," in final and "gcbc" not in final
+
+
 @pytest.mark.slow
 def test_sweep_groups_seeds_and_resumes(tmp_path, full_run):
     from hybrid_assembly.learning import sweep

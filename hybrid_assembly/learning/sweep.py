@@ -20,6 +20,13 @@ the batched matrix products). A finished run
 (``final.json``) is skipped, an interrupted one resumes from its checkpoint, so re-running
 the same command after a crash continues where it stopped. At the end: ``results.csv``
 (one row per seed) and ``summary.png`` (final evaluation success and return per variant).
+
+``only`` runs the programs whose names contain one of its strings (the others are left as
+they are); ``jobs > 1`` runs that many programs at once, each in its own process on the same
+device (:func:`run_parallel`): at the paper's 16 envs a program leaves a GPU mostly idle
+(latency-bound) and compiles on one host core, so several fit side by side. Programs not
+finished when the table is written (a sweep cut by a time limit) are listed and left out of
+it.
 """
 
 from __future__ import annotations
@@ -100,42 +107,133 @@ def expand(spec: dict) -> list[Variant]:
     return out
 
 
-def run(spec_path: pathlib.Path, out: pathlib.Path | None = None, log: Callable[[str], None] = print) -> pathlib.Path:
-    """Run (or continue) a sweep; returns the sweep folder."""
+def select(variants: list[Variant], only: tuple[str, ...] | list[str] = ()) -> list[Variant]:
+    """The programs whose names contain one of ``only`` (all of them when it is empty); a
+    string that matches none is an error naming the programs."""
+    if not only:
+        return list(variants)
+    names = [v.name for v in variants]
+    missing = [o for o in only if not any(o in n for n in names)]
+    if missing:
+        raise ValueError(f"--only {missing} matches no program of this sweep; its programs: {names}")
+    return [v for v in variants if any(o in v.name for o in only)]
+
+
+def run(spec_path: pathlib.Path, out: pathlib.Path | None = None, log: Callable[[str], None] = print,
+        only: tuple[str, ...] | list[str] = (), jobs: int = 1, table: bool = True) -> pathlib.Path:
+    """Run (or continue) a sweep, or the programs of it that ``only`` names, ``jobs`` at a time,
+    then write the table of the finished ones (unless ``table`` is False); returns the sweep
+    folder."""
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
     spec = load_spec(spec_path)
     out = pathlib.Path(out or spec.get("out") or "runs/sweep")
     variants = expand(spec)
+    chosen = select(variants, only)
     out.mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(json.dumps({"spec": spec, "programs": [v.name for v in variants]}, indent=1))
-    n_runs = sum(v.config.num_seeds for v in variants)
-    log(f"sweep {spec_path}: {len(variants)} programs ({n_runs} seeded runs) into {out}")
-    for i, v in enumerate(variants, 1):
-        d = out / v.name
-        tag = f"[{i}/{len(variants)}] {v.name}"
-        if (d / "final.json").exists():
+    n_runs = sum(v.config.num_seeds for v in chosen)
+    log(f"sweep {spec_path}: {len(chosen)} of {len(variants)} programs ({n_runs} seeded runs) into {out}"
+        + (f", {jobs} at a time" if jobs > 1 else ""))
+    todo = []
+    for v in chosen:
+        tag = f"[{variants.index(v) + 1}/{len(variants)}] {v.name}"
+        if (out / v.name / "final.json").exists():
             log(f"{tag}: done already, skipped")
-            continue
-        prefix = lambda s, tag=tag: log(f"{tag}  {s}")
-        if (d / "config.json").exists() and runs._manager(d, v.config.keep_checkpoints).latest_step() is not None:
-            prefix("resuming")
-            runs.resume(d, log=prefix)
         else:
-            if (d / "config.json").exists():
-                import shutil
-
-                shutil.rmtree(d)
-            runs.start(v.config, d, log=prefix, command={"sweep": str(spec_path), "overrides": v.overrides})
-    rows = collect(out, variants)
-    write_table(out / "results.csv", rows)
-    plot_summary(out / "summary.png", rows)
-    log(f"sweep done: {out / 'results.csv'} ({len(rows)} rows) and {out / 'summary.png'}")
+            todo.append((tag, v))
+    if jobs > 1 and len(todo) > 1:
+        run_parallel(pathlib.Path(spec_path), out, [v.name for _, v in todo], jobs, log)
+    else:
+        for tag, v in todo:
+            run_program(spec_path, out, v, tag, log)
+    if not table:
+        return out
+    rows = collect(out, variants, log)
+    if rows:
+        write_table(out / "results.csv", rows)
+        plot_summary(out / "summary.png", rows)
+        log(f"sweep done: {out / 'results.csv'} ({len(rows)} rows) and {out / 'summary.png'}")
+    else:
+        log("sweep: no program has finished yet, so no results table")
     return out
 
 
-def collect(out: pathlib.Path, variants: list[Variant]) -> list[dict]:
-    rows = []
+def run_program(spec_path: pathlib.Path, out: pathlib.Path, v: Variant, tag: str, log: Callable[[str], None]) -> None:
+    """Start, or resume from its last checkpoint, one program of a sweep in this process."""
+    d = out / v.name
+    prefix = lambda s: log(f"{tag}  {s}")
+    if (d / "config.json").exists() and runs._manager(d, v.config.keep_checkpoints).latest_step() is not None:
+        prefix("resuming")
+        runs.resume(d, log=prefix)
+    else:
+        if (d / "config.json").exists():
+            import shutil
+
+            shutil.rmtree(d)
+        runs.start(v.config, d, log=prefix, command={"sweep": str(spec_path), "overrides": v.overrides})
+
+
+def run_parallel(spec_path: pathlib.Path, out: pathlib.Path, names: list[str], jobs: int,
+                 log: Callable[[str], None]) -> None:
+    """Run the named programs ``jobs`` at a time, each as ``hybrid-assembly sweep SPEC --only
+    NAME`` in its own process; their output lines come through ``log`` as they are printed
+    (each is tagged with its program) and into ``out/NAME.log``. The children do not
+    preallocate device memory (``XLA_PYTHON_CLIENT_PREALLOCATE=false`` unless set), so they
+    share one GPU. A child that fails is reported and the others go on."""
+    import os
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    env = dict(os.environ)
+    env.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+    env["PYTHONUNBUFFERED"] = "1"
+    pending, running, failed = list(names), [], []
+    lock = threading.Lock()
+
+    def pump(proc, name):
+        with open(out / f"{name}.log", "a") as f:
+            for line in proc.stdout:
+                f.write(line)
+                if not line.startswith("sweep "):  # the child's own header and table lines
+                    with lock:
+                        log(line.rstrip("\n"))
+
+    while pending or running:
+        while pending and len(running) < jobs:
+            name = pending.pop(0)
+            cmd = [sys.executable, "-m", "hybrid_assembly.cli", "sweep", str(spec_path), "--out", str(out),
+                   "--only", name, "--no-table"]
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+            t = threading.Thread(target=pump, args=(proc, name), daemon=True)
+            t.start()
+            running.append((name, proc, t))
+            log(f"sweep: started {name} (pid {proc.pid}; {len(running)} running, {len(pending)} waiting)")
+        for name, proc, t in list(running):
+            if proc.poll() is not None:
+                t.join()
+                running.remove((name, proc, t))
+                if proc.returncode != 0:
+                    failed.append(name)
+                log(f"sweep: {name} " + ("finished" if proc.returncode == 0 else
+                                         f"failed (exit {proc.returncode}; its log: {out / (name + '.log')})"))
+        if running:
+            time.sleep(0.5)
+    if failed:
+        log(f"sweep: {len(failed)} program(s) failed: {failed}")
+
+
+def collect(out: pathlib.Path, variants: list[Variant], log: Callable[[str], None] = print) -> list[dict]:
+    """One row per seed of every finished program (those without ``final.json`` are named and
+    left out)."""
+    rows, unfinished = [], []
     for v in variants:
         d = out / v.name
+        if not (d / "final.json").exists():
+            unfinished.append(v.name)
+            continue
         final = json.loads((d / "final.json").read_text())
         for i in range(v.config.num_seeds):
             row = {"program": v.name, **{k: v.overrides[k] for k in v.overrides}, "seed": v.config.seed + i,
@@ -144,15 +242,19 @@ def collect(out: pathlib.Path, variants: list[Variant]) -> list[dict]:
             for k, vals in final["final_eval"].items():
                 row["eval_" + k] = vals[i]
             rows.append(row)
+    if unfinished:
+        log(f"sweep: {len(unfinished)} program(s) not finished, left out of the table: {unfinished}")
     return rows
 
 
 def write_table(path: pathlib.Path, rows: list[dict]) -> None:
     fields = list(dict.fromkeys(k for r in rows for k in r))
-    with open(path, "w", newline="") as f:
+    tmp = path.with_name(path.name + ".tmp")  # whole or not at all: parallel programs may write it too
+    with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
+    tmp.replace(path)
 
 
 def plot_summary(path: pathlib.Path, rows: list[dict]) -> None:
