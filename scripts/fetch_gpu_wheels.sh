@@ -10,7 +10,7 @@ PKGS=(
   mujoco==4.0.1 mujoco-core==4.0.1 mujoco-studio==4.0.1 mujoco-studio-wasm==4.0.1
   mujoco-mjx==3.17.0 trimesh glfw pyopengl websockets
   brax==0.14.2 ml-collections jaxopt tensorboardX
-  tyro docstring-parser typeguard shtab pillow
+  tyro docstring-parser typeguard shtab pillow flatbuffers
   matplotlib contourpy cycler fonttools kiwisolver pyparsing python-dateutil
 )
 pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 \

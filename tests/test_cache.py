@@ -7,7 +7,18 @@ import textwrap
 
 import pytest
 
+import flax.struct
+import jax
+
 from hybrid_assembly import _xla
+
+
+@flax.struct.dataclass
+class S:
+    """A named pytree (the stored output structure must name an importable type)."""
+
+    x: jax.Array
+    n: dict
 
 
 def test_cache_folder_and_opt_out(monkeypatch, tmp_path):
@@ -46,3 +57,49 @@ def test_second_process_loads_the_env_step_from_the_cache(tmp_path):
     print(f"env step: compiled in {times[0]:.1f} s, loaded from the cache in {times[1]:.1f} s")
     assert any((tmp_path / "cache").iterdir())
     assert times[1] < 0.3 * times[0]
+
+
+def test_stored_program_is_loaded_not_traced(tmp_path, monkeypatch):
+    """A program goes through its exported module: stored on the first compile, loaded (no
+    tracing) on the next with the same key, the same outputs either way; a new key or a damaged
+    file exports again; without a cache folder it is traced as before."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from hybrid_assembly.learning import programs
+
+    traces = []
+
+    @jax.jit
+    def f(s: S, k):
+        traces.append(1)
+        y = jnp.tanh(s.x @ s.x.T + k)
+        return S(x=y, n={"count": s.n["count"] + 1}), {"sum": jnp.sum(y)}
+
+    monkeypatch.setenv("HYBRID_ASSEMBLY_PROGRAM_DIR", str(tmp_path / "programs"))
+    assert programs.folder() == tmp_path / "programs"
+    args = (S(x=jnp.arange(12.0).reshape(3, 4) / 10, n={"count": jnp.int32(0)}), jnp.float32(0.5))
+    want = f(*args)
+    lines = []
+    run1, how1 = programs.compile("f", f, args, "k1", log=lines.append)
+    n_traced = len(traces)
+    run2, how2 = programs.compile("f", f, args, "k1", log=lines.append)
+    assert (how1, how2) == ("exported", "loaded") and len(traces) == n_traced, lines  # loading traced nothing
+    for run in (run1, run2):
+        got = run(*args)
+        assert jax.tree_util.tree_structure(got) == jax.tree_util.tree_structure(want)
+        for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)
+    assert programs.compile("f", f, args, "k2")[1] == "exported"  # another key, another module
+    stored = sorted((tmp_path / "programs").glob("f-*.jaxexport"))
+    assert len(stored) == 2
+    stored[0].write_bytes(b"not a program")
+    hows = sorted(programs.compile("f", f, args, k, log=lines.append)[1] for k in ("k1", "k2"))
+    assert hows == ["exported", "loaded"] and any("unreadable" in s for s in lines)
+    donated, _ = programs.compile("f", f, args, "k1", donate=True)
+    fresh = jax.tree_util.tree_map(jnp.array, args)
+    out = donated(*fresh)
+    assert float(out[1]["sum"]) == float(want[1]["sum"])
+    monkeypatch.setenv("HYBRID_ASSEMBLY_PROGRAM_CACHE", "0")
+    assert programs.folder() is None and programs.compile("f", f, args, "k1")[1] == "traced"

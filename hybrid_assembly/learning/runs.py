@@ -35,7 +35,7 @@ import numpy as np
 
 from hybrid_assembly import configs, envs
 from hybrid_assembly.imitation import skill
-from hybrid_assembly.learning import loggers, train
+from hybrid_assembly.learning import loggers, programs, train
 from hybrid_assembly.learning.policy import Policy
 from hybrid_assembly.sim import bench
 
@@ -86,7 +86,13 @@ def get_trainer(cfg: train.TrainConfig, pol, reference) -> train.Trainer:
         None if reference is None else hashlib.sha256(np.asarray(reference).tobytes()).hexdigest())
     if key not in _TRAINERS:
         _TRAINERS[key] = train.make_trainer(neutral, train.build_env(cfg, pol, reference))
+        _PROGRAM_KEYS[id(_TRAINERS[key])] = key
     return _TRAINERS[key]
+
+
+_PROGRAM_KEYS: dict[int, str] = {}
+"""What each cached trainer's programs depend on beyond their arguments (the key of
+:data:`_TRAINERS`), for :mod:`programs`' stored modules."""
 
 
 # ----------------------------------------------------------------------------- checkpoints
@@ -495,12 +501,18 @@ def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
     if key not in _COMPILED:
         log(f"compiling the training epoch ({cfg.steps_per_epoch} steps of {cfg.num_envs} envs x {cfg.num_seeds} "
             f"seed(s), {cfg.updates_per_step} updates each) and the evaluation ({cfg.eval_envs} episodes) with XLA ...")
-        tc = time.perf_counter()
-        run_epoch = trainer.epoch.lower(ts).compile()
-        log(f"  training epoch compiled in {time.perf_counter() - tc:.0f} s")
-        tc = time.perf_counter()
-        run_eval = trainer.evaluate.lower(ts).compile()
-        log(f"  evaluation compiled in {time.perf_counter() - tc:.0f} s")
+        pkey = _PROGRAM_KEYS.get(key)
+        if pkey is None:  # a trainer not built by get_trainer: nothing to key a stored module by
+            tc = time.perf_counter()
+            run_epoch = trainer.epoch.lower(ts).compile()
+            log(f"  training epoch compiled in {time.perf_counter() - tc:.0f} s")
+            tc = time.perf_counter()
+            run_eval = trainer.evaluate.lower(ts).compile()
+            log(f"  evaluation compiled in {time.perf_counter() - tc:.0f} s")
+        else:
+            run_epoch = programs.timed_compile("epoch", trainer.epoch, (ts,), pkey, donate=True, log=log,
+                                               label="training epoch")
+            run_eval = programs.timed_compile("evaluate", trainer.evaluate, (ts,), pkey, log=log, label="evaluation")
         _COMPILED[key] = (trainer, run_epoch, run_eval)  # the trainer is kept so its id stays unique
     return _COMPILED[key][1:]
 
