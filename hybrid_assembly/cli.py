@@ -140,6 +140,16 @@ class BenchEnv:
 
 
 @dataclasses.dataclass(frozen=True)
+class BenchPlot:
+    """Draw the env's speed and memory per env against batch size from a results file."""
+
+    results: pathlib.Path = pathlib.Path("benchmarks/results.jsonl")
+    """Results file written by bench env (JSON lines)."""
+    out: pathlib.Path = pathlib.Path("docs/figures/env_scaling.png")
+    """Figure to write."""
+
+
+@dataclasses.dataclass(frozen=True)
 class BenchTick:
     """Where a controller tick's time goes: the full tick, bare physics and each part removed in turn."""
 
@@ -218,6 +228,16 @@ def cmd_bench_env(a: BenchEnv) -> int:
     ov = _overrides("P-14", None, None, a.set)
     bench.run_env_benchmark(a.batch_sizes, a.steps, a.out, cpu_mujoco=a.cpu_mujoco, cpu_rollouts=a.cpu_rollouts,
                             cpu_steps=a.cpu_steps, overrides=ov, physics=a.physics, tag=a.tag)
+    return 0
+
+
+def cmd_bench_plot(a: BenchPlot) -> int:
+    from hybrid_assembly.sim import bench
+
+    series = bench.plot_scaling(a.results, a.out)
+    for label, rs in series.items():
+        print(f"  {label}: " + ", ".join(f"{r['batch']}: {r['value'] / 1e3:.1f}K" for r in rs))
+    print(f"wrote {a.out} ({len(series)} series)")
     return 0
 
 
@@ -925,6 +945,7 @@ COMMANDS = {
     ("env", "rollout"): (EnvRollout, cmd_env_rollout),
     ("bench", "env"): (BenchEnv, cmd_bench_env),
     ("bench", "tick"): (BenchTick, cmd_bench_tick),
+    ("bench", "plot"): (BenchPlot, cmd_bench_plot),
     ("bench", "train"): (BenchTrain, cmd_bench_train),
     ("demos", "generate"): (DemosGenerate, cmd_demos_generate),
     ("demos", "validate"): (DemosValidate, cmd_demos_validate),

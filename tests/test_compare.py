@@ -42,3 +42,29 @@ def test_compare_refuses_bad_input(tmp_path):
         cli.main(["experiment", "compare", "--runs", str(tmp_path / "a"), "--labels", "x", "y"])
     with pytest.raises(SystemExit, match="holds no run"):
         cli.main(["experiment", "compare", "--runs", str(tmp_path / "nothing")])
+
+
+def test_bench_plot_draws_series_from_a_results_file(tmp_path):
+    """bench plot groups mjx_env rows by device, build and setting (one-batch series dropped)
+    and refuses a file with nothing to draw."""
+    import json
+
+    from hybrid_assembly import cli
+    from hybrid_assembly.sim import bench
+
+    rows = [{"benchmark": "mjx_env", "batch": b, "value": v, "memory_bytes_per_env": 3e4, "device": "gpu:NVIDIA H200",
+             "git_sha": "abcdef0123", "overrides": {"action_space": "P-14", **ov}}
+            for b, v, ov in ((256, 8e3, {}), (4096, 5e4, {}), (16384, 2e5, {"scene.max_contact_points": 8}),
+                             (65536, 2.7e5, {"scene.max_contact_points": 8}), (1024, 9e3, {"ik_solver": "cholesky"}))]
+    rows.append({"benchmark": "cpu_mujoco", "batch": 256, "value": 1e6})
+    f = tmp_path / "results.jsonl"
+    f.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    series = bench.scaling_series(rows)
+    assert list(series) == ["H200, defaults (git abcdef0)", "H200, max_contact_points=8 (git abcdef0)"]
+    assert [r["batch"] for r in series["H200, defaults (git abcdef0)"]] == [256, 4096]
+    out = tmp_path / "fig" / "scaling.png"
+    assert cli.main(["bench", "plot", "--results", str(f), "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+    f.write_text(json.dumps(rows[-1]) + "\n")
+    assert cli.main(["bench", "plot", "--results", str(f), "--out", str(out)]) == 2
+    assert cli.main(["bench", "plot", "--results", str(tmp_path / "none.jsonl"), "--out", str(out)]) == 2

@@ -273,3 +273,59 @@ def run_env_benchmark(batch_sizes, steps: int, out: pathlib.Path | None, cpu_muj
     if out is not None:
         log(f"appended {len(rows)} rows to {out}")
     return rows
+
+
+def scaling_series(rows: list[dict]) -> dict[str, list[dict]]:
+    """The ``mjx_env`` rows of a results file grouped into series of one device, build and
+    setting (the env overrides besides the action space), each sorted by batch; only series
+    with at least two batch sizes (a row measured twice keeps its last figure)."""
+    series: dict[str, dict[int, dict]] = {}
+    for r in rows:
+        if r.get("benchmark") != "mjx_env" or not r.get("batch"):
+            continue
+        ov = {k: v for k, v in (r.get("overrides") or {}).items() if k != "action_space"}
+        setting = " ".join(f"{k.split('.')[-1]}={v}" for k, v in sorted(ov.items())) or "defaults"
+        device = str(r.get("device", "?")).split(":", 1)[-1].replace("NVIDIA ", "").replace(" 80GB HBM3", "")
+        label = f"{device}, {setting} (git {str(r.get('git_sha', '?'))[:7]})"
+        series.setdefault(label, {})[int(r["batch"])] = r
+    return {k: [v[b] for b in sorted(v)] for k, v in series.items() if len(v) >= 2}
+
+
+def plot_scaling(results: pathlib.Path, out: pathlib.Path, target: float = 150_000.0) -> dict[str, list[dict]]:
+    """Policy steps/s and XLA's memory per env against batch size, one line per series of
+    :func:`scaling_series` (``hybrid-assembly bench plot``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    results = pathlib.Path(results)
+    if not results.exists():
+        raise ValueError(f"results file {results} not found")
+    rows = [json.loads(line) for line in results.read_text().splitlines() if line.strip()]
+    series = scaling_series(rows)
+    if not series:
+        raise ValueError(f"{results}: no mjx_env series with two or more batch sizes")
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for j, (label, rs) in enumerate(series.items()):
+        b = [r["batch"] for r in rs]
+        a1.plot(b, [r["value"] / 1e3 for r in rs], "o-", color=f"C{j % 10}", label=label)
+        mem = [(r["batch"], r["memory_bytes_per_env"] / 1024) for r in rs if r.get("memory_bytes_per_env")]
+        if mem:
+            a2.plot(*zip(*mem), "o-", color=f"C{j % 10}")
+    a1.axhline(target / 1e3, color="k", ls="--", lw=0.8, label=f"target {target / 1e3:.0f}K")
+    for ax in (a1, a2):
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("envs in the batch")
+        ax.grid(alpha=0.3, which="both")
+    a1.set_ylabel("policy steps/s [thousands] (25 ticks each)")
+    a2.set_ylabel("XLA memory per env [KiB] (arguments + temporaries)")
+    a2.set_yscale("log")
+    a1.legend(fontsize=7)
+    fig.suptitle(f"MJX env step against batch size ({results.name})")
+    fig.tight_layout()
+    out = pathlib.Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return series
