@@ -463,6 +463,11 @@ def test_deploy_stress_conditions_change_the_world_not_the_belief(tiny_bundle, t
     np.testing.assert_allclose(shifted.body_pos[fid] - nominal.body_pos[fid], [0.002, 0, 0])
     tight = stress.world_for(b, conds["tight_clearance"]).model
     assert not np.allclose(tight.geom_size, nominal.geom_size) or not np.allclose(tight.geom_pos, nominal.geom_pos)
+    # Half the bundle's own clearance (not a fixed 0.5 mm): the model of that scene exactly.
+    half = dataclasses.replace(b.env_config.scene, clearance=b.env_config.scene.clearance / 2)
+    want = l_insertion.env.LInsertion(dataclasses.replace(b.env_config, scene=half)).mj_model
+    np.testing.assert_allclose(tight.geom_size, want.geom_size)
+    np.testing.assert_allclose(tight.geom_pos, want.geom_pos)
     drift = stress.world_for(b, conds["biased_sensor"])
     drift.reset(deploy.Deployer(b).start_joints(np.asarray(b.env_config.start_pose)))
     first, second = drift.read_wrench(), drift.read_wrench()

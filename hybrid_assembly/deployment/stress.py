@@ -6,7 +6,8 @@ world differs from training in one way:
 
 * ``nominal``: the training distribution (the reference row);
 * ``wide_starts``: start poses from 1.5 x the training range (x, z +-15 mm, theta +-9 deg);
-* ``tight_clearance``: the fixture's slot narrowed to 0.5 mm clearance (trained on 1 mm);
+* ``tight_clearance``: the fit narrowed to half the clearance the bundle was trained on (the L
+  insertion: 0.5 mm of 1 mm; HDMI: 0.2 mm of 0.4 mm);
 * ``shifted_fixture``: the fixture 2 mm further along x than the robot believes (a
   calibration error; ``deploy run --fixture`` is how a measured pose reaches the robot);
 * ``biased_sensor``: the F/T reading drifts by 3 N along z and 0.1 N m about y after it was
@@ -40,8 +41,8 @@ class Condition:
     doc: str
     start_scale: float = 1.0
     """Start-range multiplier."""
-    clearance: float | None = None
-    """The world's slot clearance [m] (None: the bundle's)."""
+    clearance_scale: float = 1.0
+    """The world's clearance as a multiple of the bundle's (the task's fit, whatever it is)."""
     fixture_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Where the world's fixture is, relative to where the robot believes it [m, base frame]."""
     sensor_bias: tuple[float, ...] = (0.0,) * 6
@@ -55,7 +56,7 @@ class Condition:
 CONDITIONS = (
     Condition("nominal", "the training distribution"),
     Condition("wide_starts", "starts from 1.5 x the training range", start_scale=1.5),
-    Condition("tight_clearance", "0.5 mm clearance (trained on 1 mm)", clearance=0.0005),
+    Condition("tight_clearance", "half the trained clearance (L: 0.5 mm of 1 mm)", clearance_scale=0.5),
     Condition("shifted_fixture", "fixture 2 mm along x from where the robot believes", fixture_shift=(0.002, 0.0, 0.0)),
     Condition("biased_sensor", "F/T drift of 3 N (z) and 0.1 N m (y) after zeroing",
               sensor_bias=(0.0, 0.0, 3.0, 0.0, 0.1, 0.0)),
@@ -132,8 +133,8 @@ def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> deploy.Mu
     belief stays the bundle's (its model's fixture pose, a zeroed sensor), so a moved fixture
     is a calibration error and a drift an unmodelled bias."""
     cfg = b.env_config
-    if cond.clearance is not None:
-        cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, clearance=cond.clearance))
+    if cond.clearance_scale != 1.0:
+        cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, clearance=cfg.scene.clearance * cond.clearance_scale))
     model = env_lib.LInsertion(cfg).mj_model
     if any(cond.fixture_shift):
         model.body_pos[model.body("fixture").id] += np.asarray(cond.fixture_shift)
