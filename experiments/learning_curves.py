@@ -174,7 +174,8 @@ def write_curves(out: pathlib.Path, variants, a: float) -> dict[str, list[list[d
 def compare_runs(out: pathlib.Path, runs: list[tuple[str, pathlib.Path]], a: float = 0.6,
                  title: str = "runs compared") -> pathlib.Path:
     """Learning curves of finished or running runs side by side (e.g. a task trained from scratch
-    and from another task's policy): ``curves.png`` (EMA, seed range shaded), ``curves.csv``
+    and from another task's policy; runs given the same label pool their seeds into one
+    curve): ``curves.png`` (EMA, seed range shaded), ``curves.csv``
     and ``final.csv`` (per run: evaluations, best and last deterministic success, first env steps
     at the best) in ``out``."""
     out = pathlib.Path(out)
@@ -183,9 +184,15 @@ def compare_runs(out: pathlib.Path, runs: list[tuple[str, pathlib.Path]], a: flo
     for label, run_dir in runs:
         cfg = json.loads((pathlib.Path(run_dir) / "config.json").read_text())["config"]
         seeds = range(int(cfg.get("seed", 0)), int(cfg.get("seed", 0)) + int(cfg.get("num_seeds", 1)))
-        curves[label] = run_curves(run_dir, seeds, a)
-        if not any(curves[label]):
+        got = run_curves(run_dir, seeds, a)
+        if not any(got):
             raise ValueError(f"{run_dir}: no evaluation rows in metrics.csv yet")
+        have = {rs[0]["seed"] for rs in curves.get(label, []) if rs}
+        clash = sorted(have & {rs[0]["seed"] for rs in got if rs})
+        if clash:
+            raise ValueError(f"{run_dir}: seed(s) {clash} already in the runs labelled {label!r}; runs pooled "
+                             "under one label must hold different seeds")
+        curves.setdefault(label, []).extend(got)  # runs with one label pool their seeds
     _write_csv(out / "curves.csv", curves)
     plot_curves(out / "curves.png", curves, title)
     with open(out / "final.csv", "w", newline="") as f:

@@ -36,6 +36,17 @@ def test_compare_writes_curves_and_the_final_table(tmp_path):
         ("scratch", "0", "1.0", "8000", "0.25"), ("from L", "3", "1.0", "0", "0.75"), ("from L", "4", "1.0", "0", "0.75")]
 
 
+def test_compare_pools_runs_with_one_label(tmp_path):
+    """Runs given one label pool their seeds into one curve; a seed given twice is refused."""
+    _fake_run(tmp_path / "a", [0], [0.0, 1.0])
+    _fake_run(tmp_path / "b", [1, 2], [1.0, 0.5])
+    out = learning_curves.compare_runs(tmp_path / "cmp", [("scratch", tmp_path / "a"), ("scratch", tmp_path / "b")])
+    final = list(csv.DictReader(open(out / "final.csv")))
+    assert [(r["run"], r["seed"]) for r in final] == [("scratch", "0"), ("scratch", "1"), ("scratch", "2")]
+    with pytest.raises(ValueError, match=r"seed\(s\) \[0\] already in the runs labelled 'scratch'"):
+        learning_curves.compare_runs(tmp_path / "cmp2", [("scratch", tmp_path / "a"), ("scratch", tmp_path / "a")])
+
+
 def test_compare_refuses_bad_input(tmp_path):
     _fake_run(tmp_path / "a", [0], [0.5])
     with pytest.raises(SystemExit, match="2 labels for 1 runs"):
