@@ -11,13 +11,7 @@ set -uo pipefail
 OUT="${OUT:-/tmp/out}"; mkdir -p "$OUT"
 LOG="$OUT/gpu_compile_session.log"
 exec > >(tee -a "$LOG") 2>&1
-export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=disable PYTHONUNBUFFERED=1
-T0=$(date +%s)
-stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
-stamp "== host"; nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader; nproc
-stamp "== install wheels"
-python -m pip install -q --no-index --no-deps .whl/*.whl 2>&1 | tail -2
-python -c "import hybrid_assembly, jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)" 2>&1 | grep -v -i warp
+source benchmarks/gpu_setup.sh
 CLI="python -m hybrid_assembly.cli"
 stamp "== skill (once, shared by every run)"
 $CLI skill train --steps ${SKILL_STEPS:-5000} --out /tmp/skill 2>&1 | tail -n 2

@@ -17,14 +17,9 @@ OUT="${OUT:-/tmp/out}"; mkdir -p "$OUT"
 RESULT="${RESULT:-result2}"; JOBS="${JOBS:-4}"; LIMIT="${LIMIT:-480}"
 LOG="$OUT/gpu_results_$RESULT.log"
 exec > >(tee -a "$LOG") 2>&1
-export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=disable PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+source benchmarks/gpu_setup.sh
+export XLA_PYTHON_CLIENT_PREALLOCATE=false
 export HYBRID_ASSEMBLY_CACHE_DIR="${HYBRID_ASSEMBLY_CACHE_DIR:-/tmp/xla-cache}"
-T0=$(date +%s)
-stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
-stamp "== host"; nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader; nproc
-stamp "== install wheels"
-python -m pip install -q --no-index --no-deps .whl/*.whl 2>&1 | tail -2
-python -c "import hybrid_assembly, jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)" 2>&1 | grep -v -i warp
 RUNS=/tmp/runs; mkdir -p "$RUNS"
 if [ -f "gpu_results/$RESULT.tar.gz" ]; then
   tar xzf "gpu_results/$RESULT.tar.gz" -C "$RUNS" && stamp "unpacked $(ls "$RUNS/$RESULT" | wc -l) entries from earlier calls"

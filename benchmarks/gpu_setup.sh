@@ -1,0 +1,10 @@
+# Sourced by the GPU session scripts after they set OUT and their log: the clock, the host
+# line, the carried wheels installed (.whl/, from scripts/fetch_gpu_wheels.sh) and the import
+# check. Defines stamp "message" (seconds since the start, then the message).
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=disable PYTHONUNBUFFERED=1
+T0=$(date +%s)
+stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
+stamp "== host"; nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader; nproc
+stamp "== install wheels"
+python -m pip install -q --no-index --no-deps .whl/*.whl 2>&1 | tail -2
+python -c "import hybrid_assembly, jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)" 2>&1 | grep -v -i warp
