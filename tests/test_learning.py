@@ -47,7 +47,8 @@ def _zero_action_success(cfg) -> float:
         ts.sac.actor_params)
     assert jax.tree.leaves(params) and any(float(jnp.abs(x).max()) == 0 for x in jax.tree.leaves(params))
     ts = ts.replace(sac=ts.sac.replace(actor_params=params))
-    return float(jax.device_get(trainer.evaluate(ts))["success"][0])
+    run_eval = runs.compiled(trainer, ts, cfg)[1]  # the run's own program: compiled once for both
+    return float(jax.device_get(run_eval(ts))["success"][0])
 
 
 def test_sac_beats_the_zero_action_baseline(tmp_path):

@@ -400,8 +400,9 @@ def test_sharded_over_four_fake_devices(full_run, tmp_path):
     pol, _ = train.trajectory_level(cfg, None)
     tr = runs.get_trainer(cfg, pol, None)
     ts = tr.init(0)
+    run_epoch = runs.compiled(tr, ts, cfg)[0]  # full_run's program, already compiled
     for _ in range(2):
-        ts, m = tr.epoch(ts)
+        ts, m = run_epoch(ts)
     want = {"qpos": np.asarray(ts.env_state.pipeline_state.data.qpos), "critic": float(m["critic_loss"][0]),
             "reward": np.asarray(ts.ep_return)}
     script = tmp_path / "shard.py"
@@ -446,9 +447,10 @@ def test_consecutive_episodes_of_a_slot_start_differently(full_run):
     pol, _ = train.trajectory_level(cfg, None, log=lambda s: None)
     tr = runs.get_trainer(cfg, pol, None)
     ts = tr.init(0)
+    run_epoch = runs.compiled(tr, ts, cfg)[0]
     records = []
     for _ in range(7):  # 28 steps of 12-step episodes: every slot restarts twice
-        ts, _ = tr.epoch(ts)
+        ts, _ = run_epoch(ts)
         ps = ts.env_state.pipeline_state
         records.append((np.asarray(ps.step)[0], np.asarray(ps.calib.zero)[0]))
     restarts = 0

@@ -494,6 +494,14 @@ def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs
 _COMPILED: dict[int, tuple] = {}
 
 
+def compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log: Callable[[str], None] = lambda s: None):
+    """``(run_epoch, run_eval)``: the trainer's epoch and evaluation as every run executes them
+    (through the stored module, :mod:`programs`), compiled once per cached trainer. Code that
+    evaluates a trainer's state outside a run should call these rather than ``trainer.epoch`` /
+    ``trainer.evaluate``, which compile a second, separately rounded program."""
+    return _compiled(trainer, ts, cfg, log)
+
+
 def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
     """The trainer's epoch and evaluation compiled ahead of time (once per cached trainer), so
     the wait before the first progress line is named and timed."""
