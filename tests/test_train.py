@@ -323,6 +323,11 @@ def test_sweep_only_and_result_sweep_files(tmp_path):
     picked = sweep.select(r2, ["framework=gcbc", "framework=bc_"])
     assert [v.config.framework for v in picked] == ["gcbc", "bc"]
     assert sweep.select(r2, []) == r2
+    # A whole program name picks that program alone, though it is part of another's name.
+    split = sweep.expand({"preset": "tiny", "grid": {"seed": [1, 10, 11]}})
+    assert [v.name for v in split] == ["base_seed=1", "base_seed=10-11"]
+    assert [v.name for v in sweep.select(split, ["base_seed=1"])] == ["base_seed=1"]
+    assert len(sweep.select(split, ["base_seed"])) == 2
     with pytest.raises(ValueError, match="matches no program.*framework=hgcil_seed=0-2"):
         sweep.select(r2, ["framework=dagger"])
     bad = tmp_path / "bad.json"

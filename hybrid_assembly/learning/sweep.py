@@ -108,15 +108,17 @@ def expand(spec: dict) -> list[Variant]:
 
 
 def select(variants: list[Variant], only: tuple[str, ...] | list[str] = ()) -> list[Variant]:
-    """The programs whose names contain one of ``only`` (all of them when it is empty); a
-    string that matches none is an error naming the programs."""
+    """The programs that ``only`` names (all of them when it is empty): a string that is a
+    program's whole name picks that one alone (``base_seed=1`` is not also ``base_seed=10-11``;
+    the parallel children are chosen so), any other picks every name containing it; a string
+    that matches none is an error naming the programs."""
     if not only:
         return list(variants)
     names = [v.name for v in variants]
     missing = [o for o in only if not any(o in n for n in names)]
     if missing:
         raise ValueError(f"--only {missing} matches no program of this sweep; its programs: {names}")
-    return [v for v in variants if any(o in v.name for o in only)]
+    return [v for v in variants if any(o == v.name or (o not in names and o in v.name) for o in only)]
 
 
 def run(spec_path: pathlib.Path, out: pathlib.Path | None = None, log: Callable[[str], None] = print,
