@@ -24,7 +24,6 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from hybrid_assembly import configs
 from hybrid_assembly.imitation import guidance
@@ -45,6 +44,14 @@ ACTIONS: dict[str, tuple[float, float, float]] = {
 """The constant actions tried (the mapping of actions to gains: :mod:`hybrid_assembly.robot.action_spaces`)."""
 
 FRAMEWORKS = guidance.FRAMEWORKS
+
+ORACLE_ACTIONS: dict[str, tuple[float, float, float]] = {
+    "position-leaning (s 0.75, K_p^p 10)": (0.75, 0.0, 0.0),
+    "neutral a = 0 (s 0.5, K_p^p 10)": (0.5, 0.0, 0.0),
+}
+"""The constant actions of the scripted path that knows the true fixture: s 0.75 rides out
+the unknown grasp (stiff position control fights a tilted part into its seat) and the F/T
+offset (a softer mix lets it drive the part)."""
 
 
 def constant_action(space: action_spaces.ActionSpace, s: float, pd: float, pi: float) -> jnp.ndarray:
@@ -90,6 +97,48 @@ def run(cfg: train.TrainConfig, frameworks=("hgcil", "vanilla", "recorded"), act
     return rows
 
 
+def run_oracle(cfg: train.TrainConfig, actions: dict | None = None, starts: int = 64,
+               log: Callable[[str], None] = print) -> list[dict]:
+    """Rows of the scripted path through the fixture laid in the fixture's TRUE frame
+    (:func:`hybrid_assembly.sim.scripted.oracle_targets`): what seats when the belief error of
+    the fixture pose is known. The other draws (F/T offset, clearance, friction, grasp, servos)
+    stay unknown to it. The starts and cells are the trainer's evaluation ones, as for
+    :func:`run`: if this path does not seat nearly everywhere, the distribution asks for
+    more than a policy can feel."""
+    from hybrid_assembly.envs.l_insertion import env as env_lib
+
+    from hybrid_assembly import envs
+    from hybrid_assembly.sim import scripted
+
+    actions = ORACLE_ACTIONS if actions is None else actions
+    env = envs.load("l_insertion", config=cfg.env)
+    keys = train.eval_keys(cfg.seed, starts)
+    state0 = jax.jit(jax.vmap(env.reset))(keys)
+    p0 = jax.vmap(lambda st: env_lib.measure_state(env, st).p)(state0)
+    length = cfg.env.episode_length
+    targets = jnp.asarray(scripted.oracle_targets(env, p0, state0.pipeline_state.calib.fixture, length))
+    v_step = jax.vmap(env.step)
+    acts = jnp.stack([constant_action(env.action_space, *v) for v in actions.values()])
+
+    def one(a):
+        def step(st, i):
+            return v_step(env_lib.set_target(st, targets[:, i]), jnp.broadcast_to(a, (starts, a.shape[0])))
+
+        return rollout.summarize(rollout.rollout(step, state0, length)[0], env.dt)
+
+    t0 = time.perf_counter()
+    out = jax.device_get(jax.jit(jax.vmap(one))(acts))
+    log(f"  scripted path, true fixture: {len(actions)} actions x {starts} starts in {time.perf_counter() - t0:.0f} s")
+    rows = []
+    for i, name in enumerate(actions):
+        s_, pd, pi = actions[name]
+        row = {"framework": "scripted (true fixture)", "action": name, "s": s_, "pd": pd, "pi": pi, "starts": starts}
+        row.update({k: float(v[i]) for k, v in out.items()})
+        rows.append(row)
+        log(f"    {name:44s} seated {row['success']:5.0%}  tripped {row['force_violation']:5.0%}")
+    return rows
+
+
 def write(out: pathlib.Path, rows: list[dict], cfg: train.TrainConfig) -> None:
     """``baselines.csv``, ``baselines.md``, ``baselines.png`` and ``config.json`` in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
@@ -97,15 +146,28 @@ def write(out: pathlib.Path, rows: list[dict], cfg: train.TrainConfig) -> None:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    lines = ["| framework | constant action | seated | force fail-safe | time to insert [s] | peak force [N] | return |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| framework | constant action | seated [95 % interval] | force fail-safe | time to insert [s] | "
+             "peak force [N] | return |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        t = "-" if np.isnan(r["time_to_insert"]) else f"{r['time_to_insert']:.1f}"
-        lines.append(f"| {r['framework']} | {r['action']} | {r['success']:.0%} | {r['force_violation']:.0%} | {t} | "
-                     f"{r['peak_force']:.1f} | {r['return']:.1f} |")
+        lines.append(f"| {r['framework']} | {r['action']} | {format_success(r)} | {r['force_violation']:.0%} | "
+                     f"{format_ci(r, 'time_to_insert', '.1f')} | {format_ci(r, 'peak_force', '.1f')} | {r['return']:.1f} |")
     (out / "baselines.md").write_text("\n".join(lines) + "\n")
     (out / "config.json").write_text(json.dumps(configs.to_dict(cfg), indent=1))
     plot(out / "baselines.png", rows)
+
+
+def format_success(r: dict, prefix: str = "") -> str:
+    """``62 % [50-73]``: a success rate with its 95 % interval (Wilson), in percent."""
+    return (f"{r[prefix + 'success']:.0%} [{100 * r[prefix + 'success_lo']:.0f}-"
+            f"{100 * r[prefix + 'success_hi']:.0f}]")
+
+
+def format_ci(r: dict, key: str, spec: str, prefix: str = "") -> str:
+    """``7.3 ± 0.4``: a mean with the half-width of its 95 % interval (``-`` where undefined)."""
+    m, ci = r[prefix + key], r.get(prefix + key + "_ci", float("nan"))
+    if m != m:
+        return "-"
+    return format(m, spec) + ("" if ci != ci else f" ± {format(ci, spec)}")
 
 
 def plot(path: pathlib.Path, rows: list[dict]) -> None:
@@ -121,7 +183,7 @@ def plot(path: pathlib.Path, rows: list[dict]) -> None:
     width = 0.8 / len(acts)
     for j, a in enumerate(acts):
         xs = [i + (j - (len(acts) - 1) / 2) * width for i in range(len(fws))]
-        ys = [next(r["success"] for r in rows if r["framework"] == f and r["action"] == a) for f in fws]
+        ys = [next((r["success"] for r in rows if r["framework"] == f and r["action"] == a), 0.0) for f in fws]
         ax.bar(xs, ys, width, label=a)
     ax.set_xticks(range(len(fws)), fws)
     ax.set_ylabel("fraction seated (no learning)")
@@ -135,10 +197,13 @@ def plot(path: pathlib.Path, rows: list[dict]) -> None:
 
 
 def main(out: pathlib.Path, cfg: train.TrainConfig, frameworks, starts: int, skills: dict[str, str] | None = None,
-         log=print) -> list[dict]:
-    log(f"policy-free baselines: {len(ACTIONS)} constant actions x {list(frameworks)} x {starts} starts "
-        f"(seed {cfg.seed}), collisions {'on' if cfg.env.scene.collisions else 'off'}")
+         log=print, oracle: bool = True) -> list[dict]:
+    cells = "the nominal cell" if cfg.env.uncertainty.nominal else "a cell of the run's uncertainty each"
+    log(f"policy-free baselines: {len(ACTIONS)} constant actions x {list(frameworks)} x {starts} episodes "
+        f"(seed {cfg.seed}; {cells}), collisions {'on' if cfg.env.scene.collisions else 'off'}")
     rows = run(cfg, frameworks, starts=starts, skills=skills, log=log)
+    if oracle:
+        rows += run_oracle(cfg, starts=starts, log=log)
     write(pathlib.Path(out), rows, cfg)
     log(f"wrote {out}/baselines.csv, baselines.md, baselines.png")
     return rows

@@ -242,9 +242,7 @@ def cmd_bench_plot(a: BenchPlot) -> int:
 
 
 def cmd_bench_tick(a: BenchTick) -> int:
-    from hybrid_assembly.sim import bench
-
-    from hybrid_assembly.sim import tick_profile
+    from hybrid_assembly.sim import bench, tick_profile
 
     if any(b < 1 for b in a.batch_sizes) or a.steps < 1 or a.repeats < 1:
         raise ValueError("batch sizes, --steps and --repeats must be >= 1")
@@ -363,10 +361,14 @@ class ExperimentBaselines:
 
     out: pathlib.Path = pathlib.Path("runs/baselines")
     """Output folder (baselines.csv, baselines.md, baselines.png, config.json)."""
-    starts: int = 32
-    """Start poses from the paper's distribution (the trainer's evaluation starts for --seed)."""
+    starts: int = 64
+    """Episodes: start poses and cells from the run's distribution (the trainer's evaluation episodes for --seed)."""
+    uncertainty: Literal["robust", "nominal"] = "robust"
+    """Cells to run on: the task's 'robust' distribution (training's default) or the 'nominal' cell."""
     frameworks: tuple[Framework, ...] = ("hgcil", "vanilla", "recorded")
     """Trajectory frameworks to roll the constant actions out under."""
+    oracle: bool = True
+    """Also run the scripted path laid in the fixture's true frame (is the distribution feasible?)."""
     preset: Literal["tiny", "cpu", "paper", "gpu"] = "cpu"
     """Training preset whose env and skill settings are used."""
     task: Task = "l_insertion"
@@ -384,10 +386,11 @@ def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
     from hybrid_assembly.learning import train
 
     ov = {"seed": a.seed, **_assignments(a.set)}
-    cfg = train.make_config(a.preset, ov, task=a.task)
+    cfg = train.make_config(a.preset, ov, task=a.task, uncertainty=a.uncertainty)
     if a.starts < 1:
         raise ValueError(f"--starts must be >= 1, got {a.starts}")
-    baselines.main(a.out, cfg, a.frameworks, a.starts, skills={"hgcil": str(a.skill)} if a.skill else None)
+    baselines.main(a.out, cfg, a.frameworks, a.starts, skills={"hgcil": str(a.skill)} if a.skill else None,
+                   oracle=a.oracle)
     return 0
 
 
@@ -403,6 +406,10 @@ class Train:
     """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 12K steps, minutes), 'paper' (16 envs, 100K steps: the paper's budget) or 'gpu' (1024 envs)."""
     task: Task = "l_insertion"
     """Task (registered env) whose env config, demonstrations and skill the run starts from."""
+    uncertainty: Literal["robust", "nominal"] = "robust"
+    """Cells the run trains and evaluates on: 'robust' (the task's real-cell uncertainty, drawn per
+    episode: fixture pose belief, F/T offset, clearance, friction, grasp, servos;
+    docs/uncertainty.md) or 'nominal' (everything known exactly)."""
     framework: Framework | None = None
     """Trajectory framework (default hgcil); vanilla = SAC tracking p_h with no trajectory learning."""
     action_space: Literal["P-9", "P-14", "P-19", "P-24"] | None = None
@@ -431,7 +438,7 @@ class Train:
 
 @dataclasses.dataclass(frozen=True)
 class Export:
-    """Export a training run's checkpoint (by default its best evaluated one) as a policy bundle for deployment."""
+    """Export a training run's policy (by default its final one) as a policy bundle for deployment."""
 
     run: tyro.conf.Positional[pathlib.Path]
     """Run folder written by 'train'."""
@@ -439,8 +446,10 @@ class Export:
     """Bundle folder (default RUN/bundle)."""
     seed: int | None = None
     """Which vmapped seed (default: the best evaluation at the chosen epoch)."""
-    epoch: str = "best"
-    """Which checkpoint: 'best' (the best evaluation among the checkpoints on disk), 'last', or an epoch number."""
+    epoch: str = "last"
+    """Which policy: 'last' (the final one), an epoch number (0: the initial policy), or 'best'
+    (the best evaluation of the snapshots on disk: a selection on the evaluation's episodes, not a
+    held-out figure)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -766,12 +775,12 @@ def cmd_train(a: Train) -> int:
     try:
         if a.resume is not None:
             if (_train_overrides(a) or a.preset != "cpu" or a.out != pathlib.Path("runs/train")
-                    or a.task != "l_insertion"):
+                    or a.task != "l_insertion" or a.uncertainty != "robust"):
                 raise SystemExit("error: --resume continues a run with its own config.json; pass no other flags "
                                  "(but --wandb)")
             res = runs.resume(a.resume, wandb=wb)
         else:
-            cfg = train.make_config(a.preset, _train_overrides(a), task=a.task)
+            cfg = train.make_config(a.preset, _train_overrides(a), task=a.task, uncertainty=a.uncertainty)
             init = None
             if cfg.init_policy is not None:  # another task's policy is accepted here, as an initialisation
                 try:
@@ -881,7 +890,6 @@ def cmd_demos_plot(a: DemosPlot) -> int:
 
 def cmd_skill_train(a: SkillTrain) -> int:
     from hybrid_assembly.imitation import demos_io, skill
-
     from hybrid_assembly.learning import train as train_lib
 
     ds = demos_io.load_dir(a.demos or train_lib.demos_folder(a.task))
@@ -902,7 +910,6 @@ def cmd_skill_eval(a: SkillEval) -> int:
 
     from hybrid_assembly import envs
     from hybrid_assembly.imitation import demos_io, hierarchy, skill
-
     from hybrid_assembly.learning import train as train_lib
 
     pol = skill.load(a.policy)

@@ -5,10 +5,9 @@ import subprocess
 import sys
 import textwrap
 
-import pytest
-
 import flax.struct
 import jax
+import pytest
 
 from hybrid_assembly import _xla
 

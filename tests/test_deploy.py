@@ -29,7 +29,7 @@ def test_parity_with_the_mjx_env(tiny_bundle, deployer):
     """One seeded state through the MJX env and through the CPU wrapper: observation, action,
     controller output and joint targets agree (MJX vs native MuJoCo physics over 25 ticks)."""
     b = tiny_bundle[1]
-    cfg = dataclasses.replace(b.env_config, ft_noise_std=(0.0, 0.0), ft_bias_range=(0.0, 0.0))
+    cfg = dataclasses.replace(b.world_config, ft_noise_std=(0.0, 0.0))
     genv = guidance.GuidedEnv(envs.load("l_insertion", config=cfg), b.framework, policy=b.skill,
                               subgoal_every=b.subgoal_every, lead=b.meta["lead"])
     s0 = jax.jit(genv.reset)(jax.random.PRNGKey(4))

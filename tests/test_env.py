@@ -8,6 +8,7 @@ from hybrid_assembly.envs.l_insertion import LInsertionConfig, measure_state, se
 
 from hybrid_assembly import envs
 from hybrid_assembly.robot import action_spaces
+from hybrid_assembly.sim import scripted
 
 
 def test_registry():
@@ -105,11 +106,12 @@ def test_start_pose_distribution():
 
 
 def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
-    """With ``fixture_error_range`` every episode draws where the robot believes the fixture
-    is: the start pose and the measurement are in that believed frame, the part's true pose
-    (what "seated" is judged on) in the real fixture's frame, offset by the draw."""
+    """With a fixture belief error in the uncertainty every episode draws where the robot
+    believes the fixture is: the start pose and the measurement are in that believed frame, the
+    part's true pose (what "seated" is judged on) in the real fixture's frame, offset by the draw."""
     e = envs.load("l_insertion", config_overrides={"start_range": (0.0,) * 6, "ft_noise_std": (0.0, 0.0),
-                                                      "fixture_error_range": (0.002, 0.02)})
+                                                      "uncertainty.fixture_xy": (0.002, 0.002),
+                                                      "uncertainty.fixture_yaw": 0.02})
     s = jax.jit(jax.vmap(e.reset))(jax.random.split(jax.random.PRNGKey(5), 4))
     fx = np.asarray(s.pipeline_state.calib.fixture)
     assert np.all(np.abs(fx[:, :2]) <= 0.002) and np.all(np.abs(fx[:, 2]) <= 0.02)
@@ -123,8 +125,11 @@ def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
     np.testing.assert_allclose(true_p[:, 0], fx[:, 0] + c * bx - sn * by, atol=5e-5)
     np.testing.assert_allclose(true_p[:, 1], fx[:, 1] + sn * bx + c * by, atol=5e-5)
     np.testing.assert_allclose(true_p[:, 2], meas_p[:, 2], atol=5e-5)
-    with pytest.raises(ValueError, match="fixture_error_range"):
-        envs.load("l_insertion", config_overrides={"fixture_error_range": (-0.001, 0.0)})
+    # The scripted oracle's frame maps are each other's inverse and match the env's.
+    np.testing.assert_allclose(scripted.believed_to_true(meas_p, fx)[:, :3], true_p[:, :3], atol=5e-5)
+    np.testing.assert_allclose(scripted.true_to_believed(scripted.believed_to_true(meas_p, fx), fx), meas_p, atol=1e-9)
+    with pytest.raises(ValueError, match="half-widths"):
+        envs.load("l_insertion", config_overrides={"uncertainty.fixture_xy": (-0.001, 0.0)})
 
 
 def test_force_loop_backs_off_from_a_wall(env, jit_env):

@@ -52,7 +52,7 @@ def _zero_action_success(cfg) -> float:
 
 
 def test_sac_beats_the_zero_action_baseline(tmp_path):
-    cfg = train.make_config("cpu", VARIANT)
+    cfg = train.make_config("cpu", VARIANT, uncertainty="nominal")
     baseline = _zero_action_success(cfg)
     res = runs.start(cfg, tmp_path / "run", log=print)
     # Learned evaluations only (epoch 0 is the initial policy, evaluated before any update).

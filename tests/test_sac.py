@@ -211,6 +211,39 @@ def test_replay_wraparound_and_uniform_sampling():
         replay.insert(buf, mk(0, 6))
 
 
+def test_nstep_returns_follow_each_env_and_stop_at_episode_ends():
+    """Two lockstep envs fill a ring of 8 (4 steps each); rewards 1, 2, 3, ... per env, env 0's
+    episode ends at its second step (terminal), env 1's at its third (cut, discount 1)."""
+    gamma = 0.5
+    ex = Transition(jnp.zeros(1), jnp.zeros(1), jnp.zeros(()), jnp.zeros(()), jnp.zeros(1), last=jnp.zeros(()))
+    buf = replay.init(8, ex)
+    for t in range(4):
+        last = jnp.array([t == 1, t == 2], jnp.float32)
+        disc = jnp.array([0.0 if t == 1 else 1.0, 1.0])
+        buf = replay.insert(buf, Transition(obs=jnp.array([[t], [t]], jnp.float32), action=jnp.zeros((2, 1)),
+                                            reward=jnp.array([t + 1.0, 10.0 * (t + 1)]), discount=disc,
+                                            next_obs=jnp.array([[t + 1], [t + 1]], jnp.float32), last=last))
+    got = replay.sample_nstep(buf, jax.random.PRNGKey(0), 400, 3, 2, gamma)
+    seen = {}
+    for o, r, d, nx, e in zip(np.asarray(got.obs[:, 0]), np.asarray(got.reward), np.asarray(got.discount),
+                              np.asarray(got.next_obs[:, 0]), np.asarray(got.reward) >= 10):
+        seen[(int(e), int(o))] = (float(r), float(d), float(nx))
+    assert len(seen) == 8
+    # env 0 from step 0: 1 + 0.5 * 2, stops at its terminal: bootstrap weight 0.
+    assert seen[(0, 0)] == (2.0, 0.0, 2.0)
+    # env 0 from step 2 (a new episode): 3 + 0.5 * 4, the data end after 2 steps: gamma^1 * 1.
+    assert seen[(0, 2)] == (5.0, 0.5, 4.0)
+    # env 1 from step 0: three steps, the last one the cut: 10 + 0.5 * 20 + 0.25 * 30, weight gamma^2 * 1.
+    assert seen[(1, 0)] == (27.5, 0.25, 3.0)
+    # env 1 from step 3: one step only (the newest).
+    assert seen[(1, 3)] == (40.0, 1.0, 4.0)
+    # n = 1 is plain sampling with the same key.
+    one = replay.sample_nstep(buf, jax.random.PRNGKey(3), 16, 1, 2, gamma)
+    plain = replay.sample(buf, jax.random.PRNGKey(3), 16)
+    np.testing.assert_array_equal(np.asarray(one.reward), np.asarray(plain.reward))
+    np.testing.assert_array_equal(np.asarray(one.discount), np.asarray(plain.discount))
+
+
 def test_sac_learns_point_mass():
     random_return = float(point_mass.evaluate_point_mass(point_mass.random_policy, jax.random.PRNGKey(123), 64))
     learned_return, state = point_mass.train_point_mass(seed=0, num_epochs=30)

@@ -38,17 +38,19 @@ def test_shipped_bundle_inserts_in_mjx_and_on_the_cpu_wrapper(tmp_path):
 
 
 @pytest.mark.slow
-def test_training_with_domain_randomisation_is_recorded_in_the_bundle(tmp_path):
-    """A tiny run with domain randomisation trains end to end; its bundle says how it was randomised."""
+def test_the_bundle_records_the_distribution_it_was_trained_on(tmp_path):
+    """A tiny run on a narrowed robust distribution trains end to end; its bundle says which
+    cells it was trained on, and deploys on the nominal cell."""
     import numpy as np
 
     from hybrid_assembly.deployment import bundle
     from hybrid_assembly.learning import runs, train
 
-    cfg = train.make_config("tiny", {"domain_randomization": True, "randomization.friction_range": (0.25, 0.45)})
+    cfg = train.make_config("tiny", {"env.uncertainty.friction_range": (0.25, 0.45)})
     res = runs.start(cfg, tmp_path / "dr", log=lambda s: None)
     assert np.all(np.isfinite([r["train_return"] for r in res.history if not np.isnan(r["train_return"])]))
     out = bundle.export_run(tmp_path / "dr", tmp_path / "b", log=lambda s: None)
-    prov = json.loads((out / "bundle.json").read_text())["provenance"]
-    assert prov["domain_randomization"]["friction_range"] == [0.25, 0.45]
-    assert prov["train_config"]["domain_randomization"] is True
+    meta = json.loads((out / "bundle.json").read_text())
+    assert meta["provenance"]["uncertainty"]["friction_range"] == [0.25, 0.45]
+    assert meta["env"]["uncertainty"]["friction_range"] == [0.25, 0.45]
+    assert bundle.load(out).world_config.uncertainty.nominal

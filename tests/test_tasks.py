@@ -149,19 +149,6 @@ def test_the_hdmi_plug_needs_the_push():
 
 
 @pytest.mark.parametrize("name", NEW_TASKS)
-def test_domain_randomisation_resizes_each_task_own_fixture(name):
-    from hybrid_assembly.envs.l_insertion import randomize
-
-    env = envs.load(name)
-    sys_v, _ = randomize.domain_randomize(env, jax.random.split(jax.random.PRNGKey(0), 3))
-    ids = [env.mj_model.geom(g).id for g in env.config.scene.fixture_boxes()]
-    sizes = np.asarray(sys_v.geom_size)[:, ids]
-    assert sizes.shape == (3, len(ids), 3) and np.ptp(sizes, axis=0).max() > 1e-5  # the clearance differs per draw
-    part = env.mj_model.geom(next(iter(env.config.scene.part_boxes()))).id
-    assert np.ptp(np.asarray(sys_v.geom_size)[:, part], axis=0).max() == 0.0  # the part itself is not resized
-
-
-@pytest.mark.parametrize("name", NEW_TASKS)
 def test_the_shipped_demonstrations_of_each_task_are_valid_and_seat(name):
     from hybrid_assembly.imitation import demos_io
     from hybrid_assembly.learning import train
@@ -209,7 +196,7 @@ def test_sac_starts_from_another_task_policy(tmp_path):
     fresh = jax.vmap(lambda k: sac.init(k, obs, act, cfg.sac))(jax.random.split(jax.random.PRNGKey(0), n_seeds))
     stats = jax.vmap(lambda _: policy_lib.RunningStats.create(obs))(jnp.arange(n_seeds))
     ts = train.TrainState(sac=fresh, buffer=None, obs_stats=stats, env_state=None, ep_return=None, key=None,
-                          env_steps=None, epoch=None, eval_keys=None)
+                          env_steps=None, epoch=None, eval_keys=None, noise=None)
     ts = train.start_from(cfg, ts, b.policy)
     x = jnp.asarray(np.random.default_rng(0).normal(size=(5, obs)), jnp.float32)
     for seed in range(n_seeds):

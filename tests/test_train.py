@@ -221,12 +221,15 @@ def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path, monkeypat
     # Export copies the checkpoint's policy item: no trainer is built.
     monkeypatch.setattr(runs, "get_trainer", lambda *a, **k: pytest.fail("export built a trainer"))
     assert all((run_dir / "full" / "checkpoints" / str(e) / "policy").is_dir() for e in (1, 2, 3))
-    # The default picks the best evaluated checkpoint on disk (success, then return).
+    # The default is the final policy; "best" picks the best evaluated snapshot on disk (success,
+    # then return), the initial policy a candidate too.
     history = res.history
     evals = [r for r in history if r["eval_success"] == r["eval_success"]]
-    assert [r["epoch"] for r in evals] == [0, 1, 2, 3]  # the initial policy is a candidate too
+    assert [r["epoch"] for r in evals] == [0, 1, 2, 3]
+    b_last = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "last", log=lambda s: None))
+    assert b_last.meta["provenance"]["epoch"] == 3
     best = max(evals, key=lambda r: (r["eval_success"], r["eval_return"], r["epoch"]))
-    b_best = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "best", log=lambda s: None))
+    b_best = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "best", log=lambda s: None, epoch="best"))
     assert b_best.meta["provenance"]["epoch"] == best["epoch"]
     # The initial policy's snapshot exports and acts as the untrained actor of the state.
     b0 = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "e0", log=lambda s: None, epoch=0))
@@ -306,6 +309,7 @@ def test_sweep_only_and_result_sweep_files(tmp_path):
     committed Result 1/2 sweep files are the paper's grids at its budget; a sweep file that does
     not vary what a result compares is refused."""
     from hybrid_assembly.experiments import learning_curves
+
     from hybrid_assembly.learning import sweep
 
     root = pathlib.Path(__file__).resolve().parents[1] / "experiments"
@@ -342,8 +346,9 @@ def test_sweep_only_and_result_sweep_files(tmp_path):
 def test_sweep_parallel_jobs_and_partial_collection(tmp_path, full_run):
     """Two programs at once (each its own process), then the table; a program with
     evaluations but no final.json is drawn as partial and left out of the table."""
-    from hybrid_assembly import cli
     from hybrid_assembly.experiments import learning_curves
+
+    from hybrid_assembly import cli
 
     run_dir, _ = full_run
     spec = {"base": {**{k: list(v) if isinstance(v, tuple) else v for k, v in TINY.items()},
@@ -466,31 +471,28 @@ def test_consecutive_episodes_of_a_slot_start_differently(full_run):
     assert restarts >= 2 * cfg.num_envs
 
 
-def test_domain_randomisation_gives_each_training_slot_its_own_cell(full_run):
-    """With ``domain_randomization`` the training envs step on per-slot randomised models
-    (and draw a per-episode F/T offset), and the env's own model is put back after tracing."""
+def test_training_and_evaluation_draw_a_cell_per_episode(full_run):
+    """On a run's uncertainty every training episode and every evaluation episode has its own
+    cell (belief errors and model draws): the restarted slots draw new ones, and the
+    evaluation's cells (from its fixed keys) are not the training's."""
     run_dir, _ = full_run
-    cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"), domain_randomization=True)
+    cfg = tiny_config(skill_path=str(run_dir / "full" / "skill"))
+    assert not cfg.env.uncertainty.nominal  # training's default: the task's robust distribution
     pol, _ = train.trajectory_level(cfg, None, log=lambda s: None)
-    genv = train.build_env(cfg, pol, None)
-    sys0 = genv.unwrapped.sys
-    t_reset, t_step = train.randomized_vmaps(cfg, genv)
-    # Every slot from the same key (same start, noise and offset draws), the same action: what
-    # differs between slots is their cell.
-    keys = jnp.tile(jax.random.PRNGKey(0)[None], (cfg.num_envs, 1))
-    s = jax.jit(lambda k: t_step(t_reset(k), jnp.zeros((cfg.num_envs, genv.action_size))))(keys)
-    assert genv.unwrapped.sys is sys0
-    bias = np.asarray(s.pipeline_state.calib.bias)
-    lim = np.repeat(cfg.randomization.ft_bias, 3)
-    assert np.all(np.abs(bias) <= lim + 1e-7) and np.abs(bias).max() > 0
-    assert np.abs(bias - bias[0]).max() == 0  # the offset is the episode's draw, not the cell's
-    fx = np.asarray(s.pipeline_state.calib.fixture)
-    fx_lim = cfg.randomization.fixture_error
-    assert np.all(np.abs(fx[:, :2]) <= fx_lim[0] + 1e-7) and np.all(np.abs(fx[:, 2]) <= fx_lim[1] + 1e-7)
-    assert np.abs(fx).max() > 0 and np.abs(fx - fx[0]).max() == 0  # the belief error: the episode's draw too
-    qpos = np.asarray(s.pipeline_state.data.qpos)
-    assert np.abs(qpos - qpos[0]).max(axis=1)[1:].min() > 1e-7
-    assert cfg.env.ft_bias_range == (0.0, 0.0) and cfg.env.fixture_error_range == (0.0, 0.0)  # evaluation's env
+    tr = runs.get_trainer(cfg, pol, None)
+    ts = tr.init(0)
+    run_epoch = runs.compiled(tr, ts, cfg)[0]
+    fixtures = [np.asarray(ts.env_state.pipeline_state.calib.fixture)[0]]
+    for _ in range(4):
+        ts, _ = run_epoch(ts)
+        fixtures.append(np.asarray(ts.env_state.pipeline_state.calib.fixture)[0])
+    fx = np.concatenate(fixtures)
+    lim = np.array([*cfg.env.uncertainty.fixture_xy, cfg.env.uncertainty.fixture_yaw])
+    assert np.all(np.abs(fx) <= lim + 1e-7)
+    assert len({tuple(np.round(f, 9)) for f in fx}) > cfg.num_envs  # new episodes, new draws
+    ev_state = jax.vmap(tr.env.reset)(train.eval_keys(cfg.seed, cfg.eval_envs))
+    ev_fx = np.asarray(ev_state.pipeline_state.calib.fixture)
+    assert not any(np.allclose(e, f) for e in ev_fx for f in fx)
 
 
 def test_behaviour_actions_deterministic_envs_and_warmup():
@@ -501,14 +503,34 @@ def test_behaviour_actions_deterministic_envs_and_warmup():
     key = (jax.random.PRNGKey(2), jax.random.PRNGKey(3))
     det = np.asarray(pol.act(obs))
     cfg = tiny_config(num_envs=6, deterministic_envs=2)
-    a = np.asarray(train.behaviour_actions(cfg, pol, obs, key, 0))
+    a = np.asarray(train.behaviour_actions(cfg, pol, obs, key, 0)[0])
     np.testing.assert_array_equal(a[:2], det[:2])
     assert (np.abs(a[2:] - det[2:]).max(axis=1) > 1e-3).all()
-    plain = np.asarray(train.behaviour_actions(tiny_config(num_envs=6), pol, obs, key, 0))
+    plain = np.asarray(train.behaviour_actions(tiny_config(num_envs=6), pol, obs, key, 0)[0])
     np.testing.assert_array_equal(plain[2:], a[2:])  # the same samples elsewhere
     warm = tiny_config(num_envs=6, random_warmup=True, learning_starts=100)
-    w = np.asarray(train.behaviour_actions(warm, pol, obs, key, 50))
+    w = np.asarray(train.behaviour_actions(warm, pol, obs, key, 50)[0])
     assert np.abs(w - plain).max() > 1e-3 and np.all(np.abs(w) <= 1)
-    np.testing.assert_array_equal(np.asarray(train.behaviour_actions(warm, pol, obs, key, 100)), plain)
+    np.testing.assert_array_equal(np.asarray(train.behaviour_actions(warm, pol, obs, key, 100)[0]), plain)
     with pytest.raises(ValueError, match="deterministic_envs"):
         tiny_config(deterministic_envs=5)
+
+
+def test_correlated_exploration_is_an_ar1_process_with_a_normal_marginal():
+    """With ``exploration_corr = rho`` each env's noise continues the last step's: lag-1
+    correlation rho, standard-normal marginal, and the action is ``tanh(mean + std * eps)``."""
+    cfg = tiny_config(num_envs=64, exploration_corr=0.9)
+    pol = policy_lib.Policy.init(jax.random.PRNGKey(0), 5, 3, (8,), True)
+    obs = jnp.zeros((64, 5))
+    step = jax.jit(lambda n, k: train.behaviour_actions(cfg, pol, obs, (k, k), 0, n))
+    noise, trace = jax.random.normal(jax.random.PRNGKey(1), (64, 3)), []
+    for i in range(400):
+        a, noise = step(noise, jax.random.PRNGKey(100 + i))
+        trace.append(np.asarray(noise))
+    eps = np.stack(trace)[50:]  # [T, env, action]
+    assert abs(eps.std() - 1.0) < 0.05
+    lag1 = np.mean(eps[1:] * eps[:-1]) / np.mean(eps**2)
+    assert abs(lag1 - 0.9) < 0.03
+    np.testing.assert_allclose(np.asarray(a), np.asarray(pol.act_with_noise(obs, noise)), atol=1e-6)
+    with pytest.raises(ValueError, match="exploration_corr"):
+        tiny_config(exploration_corr=1.0)

@@ -9,9 +9,17 @@ from typing import Any
 import numpy as np
 from hybrid_assembly.envs.hdmi.scene import HDMIScene
 from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.uncertainty import Uncertainty
 
 F_PUSH = 10.0
 """The paper's reference force along the insertion axis [N]."""
+
+
+ROBUST = Uncertainty(
+    fixture_xy=(0.002, 0.0002), fixture_yaw=0.005, ft_bias=(2.0, 0.1), clearance_range=None,
+    friction_range=(0.2, 0.6), grasp_pos=(0.0005, 0.0005, 0.0005), grasp_tilt=float(np.deg2rad(0.5)),
+    servo_gain=(0.8, 1.2))
+"""The task's real-cell uncertainty (training's default): ranges and reasons in ``docs/uncertainty.md``."""
 
 
 def default_config() -> env_lib.LInsertionConfig:

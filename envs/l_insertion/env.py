@@ -55,6 +55,7 @@ import numpy as np
 from brax.envs import base as brax_base
 from flax import struct
 from hybrid_assembly.envs import cell
+from hybrid_assembly.envs import uncertainty as unc_lib
 from hybrid_assembly.envs.condenser import scene as condenser_scene
 from hybrid_assembly.envs.hdmi import scene as hdmi_scene
 from hybrid_assembly.envs.l_insertion import scene as scene_lib
@@ -103,13 +104,13 @@ class LInsertionConfig:
     to rounding; a speed lever, ``hybrid-assembly bench tick``)."""
     ft_noise_std: tuple[float, float] = (1.0, 0.05)
     """Per-reading Gaussian noise of the F/T sensor (force [N], torque [N m])."""
-    ft_bias_range: tuple[float, float] = (0.0, 0.0)
-    """Half-width of a uniform per-episode sensor offset after zeroing (force, torque)."""
-    fixture_error_range: tuple[float, float] = (0.0, 0.0)
-    """Half-width of a uniform per-episode error of the robot's belief of the fixture pose
-    (position along the fixture's x and y [m], yaw about its z [rad]): the robot plans,
-    measures and commands in the believed task frame while the part is seated in the true
-    fixture (a calibration error, as ``deploy run --fixture`` corrects on a real cell)."""
+    uncertainty: unc_lib.Uncertainty = unc_lib.NOMINAL
+    """What the cell does not tell the robot, drawn anew every episode
+    (:mod:`hybrid_assembly.envs.uncertainty`): the belief error of the fixture's pose (the
+    robot plans, measures and commands in the believed task frame while the part seats in the
+    true fixture), the F/T offset after zeroing, the clearance, the friction, the grasp and the
+    servo stiffness. Nominal (all known) by default; training's default is the task's
+    ``robust`` distribution."""
     obs_vel_scale: tuple[float, ...] = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
     """Twist that maps to 1 in the observation [m/s, rad/s]."""
     obs_last_action: bool = True
@@ -128,9 +129,6 @@ class LInsertionConfig:
             raise ValueError(f"ik_solver must be one of {ik.IK_SOLVERS}, got {self.ik_solver!r}")
         if self.n_substeps < 1 or self.episode_length < 1:
             raise ValueError("n_substeps and episode_length must be >= 1")
-        if len(self.fixture_error_range) != 2 or min(self.fixture_error_range) < 0:
-            raise ValueError(f"fixture_error_range must be (position [m], yaw [rad]) half-widths >= 0, "
-                             f"got {self.fixture_error_range}")
         for f in ("start_pose", "start_range", "f_goal", "obs_vel_scale"):
             if len(getattr(self, f)) != 6:
                 raise ValueError(f"{f} must have 6 entries (x, y, z, phi, theta, psi)")
@@ -138,7 +136,14 @@ class LInsertionConfig:
     @classmethod
     def migrate_dict(cls, data: dict) -> dict:
         """Read the config dicts of older versions: ``controller.dt`` (the controller period,
-        now always the scene's physics step) is dropped where it agrees with the timestep."""
+        now always the scene's physics step) is dropped where it agrees with the timestep;
+        ``ft_bias_range`` and ``fixture_error_range`` (position, yaw) move into ``uncertainty``."""
+        if "ft_bias_range" in data or "fixture_error_range" in data:
+            data = dict(data)
+            bias = data.pop("ft_bias_range", (0.0, 0.0))
+            pos, yaw = data.pop("fixture_error_range", (0.0, 0.0))
+            data["uncertainty"] = {**(data.get("uncertainty") or {}), "ft_bias": list(bias),
+                                   "fixture_xy": [pos, pos], "fixture_yaw": yaw}
         ctrl = data.get("controller")
         if isinstance(ctrl, dict) and "dt" in ctrl:
             step = (data.get("scene") or {}).get("timestep", scene_lib.SceneConfig().timestep)
@@ -217,6 +222,7 @@ class LInsertionState:
     step: jnp.ndarray  # int32 policy steps since reset
     last_action: jnp.ndarray
     wrench: jnp.ndarray  # (6,) mean measured contact wrench over the last policy step's ticks
+    cell: unc_lib.CellDraw  # the episode's model-level draw (clearance, friction, grasp, servos)
     faults: faults_lib.FaultState | None = None  # the faulty sensor and its checks (None: faults off)
 
 
@@ -296,6 +302,7 @@ class LInsertion(brax_base.Env):
         self._force_adr = int(m.sensor_adr[m.sensor("ft_force").id])
         self._torque_adr = int(m.sensor_adr[m.sensor("ft_torque").id])
         self._joint_range = jnp.asarray(m.jnt_range)
+        self._cell_model = unc_lib.CellModel(m, cfg.scene, cfg.uncertainty)
         self._q_seed = jnp.asarray(self.solve_ik_cpu(np.asarray(cfg.start_pose)))
 
     # ------------------------------------------------------------------ properties
@@ -334,6 +341,16 @@ class LInsertion(brax_base.Env):
         return self._config.policy_dt
 
     # ------------------------------------------------------------------ helpers
+    def cell_sys(self, draw: unc_lib.CellDraw):
+        """The MJX model of an episode's cell draw (``self.sys`` on the nominal cell)."""
+        return self._cell_model.sys_for(self.sys, draw)
+
+    def privileged(self, ps: LInsertionState) -> jnp.ndarray:
+        """The episode's true cell as a vector (:func:`hybrid_assembly.envs.uncertainty.privileged`),
+        for a critic that may see what the policy cannot."""
+        return unc_lib.privileged(self._config.uncertainty, self._config.scene, ps.cell, ps.calib.fixture,
+                                  ps.calib.bias)
+
     def solve_ik_cpu(self, p, q0=ur3e.HOME_Q, iters: int = 200, fixture=None) -> np.ndarray:
         """Joint vector that puts the part frame at task pose ``p`` (CPU MuJoCo, setup only);
         ``fixture = (position, rotation matrix)`` puts the task frame there instead of the model's."""
@@ -367,9 +384,9 @@ class LInsertion(brax_base.Env):
     def task_frame(self, kin, calib: SensorCalibration | None = None) -> tuple[jnp.ndarray, jnp.ndarray]:
         """The task frame the robot works in: the fixture body's pose in ``kin`` (position,
         rotation matrix), moved by the belief error ``calib.fixture`` when the env config
-        randomises it (``fixture_error_range``; otherwise the fixture's pose as it is)."""
+        draws it (``uncertainty.fixture_xy`` / ``fixture_yaw``; otherwise the fixture's pose as it is)."""
         tpos, tmat = kin.xpos[self._fixture_body], kin.xmat[self._fixture_body]
-        if calib is None or not any(self._config.fixture_error_range):
+        if calib is None or not self._config.uncertainty.fixture_varies:
             return tpos, tmat
         dx, dy, yaw = calib.fixture[0], calib.fixture[1], calib.fixture[2]
         c, s = jnp.cos(yaw), jnp.sin(yaw)
@@ -454,21 +471,20 @@ class LInsertion(brax_base.Env):
         """A fresh episode from a start pose drawn with ``rng``; ``retarget`` (see :meth:`step`)
         sets the first target before the observation is built."""
         cfg = self._config
-        sys = self.sys
         rng, k_start, k_bias, k_noise = jax.random.split(rng, 4)
         half = jnp.asarray(cfg.start_range)
         p0 = jnp.asarray(cfg.start_pose) + jax.random.uniform(k_start, (6,), minval=-half, maxval=half)
+        # The episode's cell: the beliefs from the bias key (the fixture error folded from it),
+        # the model-level draw folded from it too, so each draw is independent of the others.
+        fixture, bias = unc_lib.sample_beliefs(cfg.uncertainty, k_bias)
+        cell_draw = (unc_lib.sample(cfg.uncertainty, cfg.scene, jax.random.fold_in(k_bias, 3))
+                     if cfg.uncertainty.model_varies else unc_lib.CellDraw.of_scene(cfg.scene))
+        sys = self.cell_sys(cell_draw)
         d = mjx.make_data(sys)
-        # The fixture belief error's key is folded from the bias key: the other draws stay as they were.
-        fx_half = jnp.asarray(cfg.fixture_error_range)[jnp.array([0, 0, 1])]
-        fixture = jax.random.uniform(jax.random.fold_in(k_bias, 1), (3,), minval=-fx_half, maxval=fx_half)
         q0 = self._ik_reset(sys, d, p0, SensorCalibration(zero=jnp.zeros(6), bias=jnp.zeros(6), fixture=fixture))
         d = d.replace(qpos=q0, qvel=jnp.zeros_like(d.qvel), ctrl=q0)
         d = mjx.forward(sys, d)
-        bias_half = jnp.repeat(jnp.asarray(cfg.ft_bias_range), 3)
-        calib = SensorCalibration(zero=self.read_sensor(d),
-                                  bias=jax.random.uniform(k_bias, (6,), minval=-bias_half, maxval=bias_half),
-                                  fixture=fixture)
+        calib = SensorCalibration(zero=self.read_sensor(d), bias=bias, fixture=fixture)
         meas = self.measure(d, self.read_sensor(d), calib, self._noise(k_noise))
         faults = None
         if cfg.sensor_faults.enabled:  # its key is folded from the bias key too
@@ -484,6 +500,7 @@ class LInsertion(brax_base.Env):
             rng=rng,
             step=jnp.zeros((), jnp.int32),
             last_action=jnp.zeros(self.action_size),
+            cell=cell_draw,
         )
         if retarget is not None:
             ps = ps.replace(target=retarget(ps, self.measure(d, self.read_sensor(d), calib).p))
@@ -552,19 +569,20 @@ class LInsertion(brax_base.Env):
         (the last ``None`` with sensor faults off). The tick loop of :meth:`step` (``bench
         tick`` times it alone)."""
         keys = jax.random.split(key, self._config.n_substeps)
+        sys = self.cell_sys(ps.cell)
         if ps.faults is not None:
-            return self._run_faulty_ticks(ps, gains, keys)
+            return self._run_faulty_ticks(sys, ps, gains, keys)
 
         def tick(carry, k):
             d, tick_state, stats = carry
             out = self.control_tick(d, self.read_sensor(d), tick_state, gains, ps.target, ps.calib, self._noise(k))
-            d = mjx.step(self.sys, d.replace(ctrl=out.state.q_target))
+            d = mjx.step(sys, d.replace(ctrl=out.state.q_target))
             return (d, out.state, stats.add(out)), None
 
         (d, tick_state, stats), _ = jax.lax.scan(tick, (ps.data, ps.tick, _TickStats.zero()), keys)
         return d, tick_state, stats, None
 
-    def _run_faulty_ticks(self, ps: LInsertionState, gains, keys):
+    def _run_faulty_ticks(self, sys, ps: LInsertionState, gains, keys):
         """:meth:`run_ticks` with sensor faults: each tick's readings pass the fault injection
         and then the checks (:func:`hybrid_assembly.robot.sensor_faults.guard_check`) before the
         controller sees them. A stop holds the last command for the rest of the step. The frozen or held joint reading
@@ -588,7 +606,7 @@ class LInsertion(brax_base.Env):
             fs = fs.replace(guard=jax.tree.map(lambda n, o: jnp.where(live, n, o), g.state, fs.guard),
                             q_sent_before=tick_state.q_target, stopped=stop,
                             code=fs.code | jnp.where(live, g.code, 0), reason=jnp.where(live, g.stop, fs.reason))
-            d = mjx.step(self.sys, d.replace(ctrl=out.state.q_target))
+            d = mjx.step(sys, d.replace(ctrl=out.state.q_target))
             return (d, out.state, stats.add(out), fs), None
 
         fs0 = ps.faults.replace(code=jnp.zeros((), jnp.int32))

@@ -56,6 +56,17 @@ class Bundle:
         return configs.from_dict(env_lib.LInsertionConfig, self.meta["env"], "bundle.json:env")
 
     @property
+    def world_config(self):
+        """The env config of the cell the bundle is deployed on: its training config on the
+        nominal cell (a real cell is what it is; the uncertainty the policy was trained under is
+        a training distribution, :mod:`hybrid_assembly.envs.uncertainty`)."""
+        import dataclasses
+
+        from hybrid_assembly.envs import uncertainty
+
+        return dataclasses.replace(self.env_config, uncertainty=uncertainty.NOMINAL)
+
+    @property
     def framework(self) -> str:
         return self.meta["framework"]
 
@@ -169,12 +180,13 @@ def load(path: pathlib.Path) -> Bundle:
 
 
 def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int | None = None,
-               log=print, epoch: int | str = "best") -> pathlib.Path:
+               log=print, epoch: int | str = "last") -> pathlib.Path:
     """Export one seed of one evaluated policy of a training run as a bundle (default ``RUN_DIR/bundle``).
 
-    ``epoch``: ``"best"`` (default) the evaluated epoch with the best evaluation (success, then
-    return), the initial policy (epoch 0) included; ``"last"`` the latest checkpoint; or an
-    epoch number (a policy snapshot or a checkpoint). ``seed`` picks one of the run's vmapped seeds; by default the one with the best
+    ``epoch``: ``"last"`` (default) the latest checkpoint, the final policy of a finished run;
+    an epoch number (a policy snapshot or a checkpoint; 0 is the initial policy); or ``"best"``,
+    the evaluated epoch with the best evaluation (success, then return), the initial policy
+    included (a selection on the evaluation's starts: its figure there is not a held-out one). ``seed`` picks one of the run's vmapped seeds; by default the one with the best
     evaluation at that epoch. The evaluation starts used for this choice are the trainer's
     (``train.eval_keys``), so the bundle's ``deploy eval`` starts (other keys) give an
     unbiased figure for the chosen policy.
@@ -238,7 +250,7 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
           provenance={"run_dir": str(run_dir), "epoch": int(latest), "seed": seed,
                       "env_steps": env_steps, "train_command": run_meta.get("command", {}),
                       "train_config": configs.to_dict(cfg), "environment": run_meta.get("environment", {}),
-                      "domain_randomization": configs.to_dict(cfg.randomization) if cfg.domain_randomization else None,
+                      "uncertainty": configs.to_dict(cfg.env.uncertainty),
                       "last_eval": ev})
     log(f"exported seed {seed} of {run_dir} (epoch {latest}) to {out}")
     return out

@@ -491,7 +491,7 @@ class Deployer:
     def __init__(self, b: bundle_lib.Bundle, robot: Robot | None = None, config: DeployConfig = DeployConfig()):
         check_bundle(b, config)
         self.bundle, self.config = b, config
-        self.env = env_lib.LInsertion(b.env_config)
+        self.env = env_lib.LInsertion(b.world_config)
         m = self.env.mj_model
         self.robot = robot if robot is not None else MuJoCoRobot(m)
         self._kin = mujoco.MjData(m)
@@ -858,9 +858,9 @@ def make_mjx_evaluate(b: bundle_lib.Bundle, noise: bool = False):
     side of the sim-to-sim check): success, time to insert, peak force per episode."""
     from hybrid_assembly import envs
 
-    cfg = b.env_config
+    cfg = b.world_config
     if not noise:
-        cfg = dataclasses.replace(cfg, ft_noise_std=(0.0, 0.0), ft_bias_range=(0.0, 0.0))
+        cfg = dataclasses.replace(cfg, ft_noise_std=(0.0, 0.0))
     base = envs.load("l_insertion", config=cfg)
     genv = guidance.GuidedEnv(base, b.framework, policy=b.skill, reference=None if b.reference is None else np.asarray(b.reference),
                               subgoal_every=b.subgoal_every, lead=b.meta.get("lead"))

@@ -132,7 +132,7 @@ def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> deploy.Mu
     """The simulated robot of ``cond``: the bundle's cell with ``cond``'s changes. The robot's
     belief stays the bundle's (its model's fixture pose, a zeroed sensor), so a moved fixture
     is a calibration error and a drift an unmodelled bias."""
-    cfg = b.env_config
+    cfg = b.world_config
     if cond.clearance_scale != 1.0:
         cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, clearance=cfg.scene.clearance * cond.clearance_scale))
     model = env_lib.LInsertion(cfg).mj_model

@@ -107,6 +107,13 @@ class Policy:
             raise ValueError("a stochastic action needs a PRNG key")
         return sac.sample_action(mean, log_std, key)[0]
 
+    def act_with_noise(self, obs: jax.Array, eps: jax.Array) -> jax.Array:
+        """The squashed Gaussian's action for standard-normal noise ``eps`` chosen by the caller
+        (``tanh(mean + std * eps)``; ``eps`` drawn afresh each step is :meth:`act`'s sample,
+        correlated ``eps`` explores with temporally coherent actions)."""
+        mean, log_std = self.actor.apply(self.actor_params, self.prepare(obs))
+        return jnp.tanh(mean + jnp.exp(log_std) * eps)
+
     def meta(self) -> dict:
         """The static part, as JSON (stored next to the arrays)."""
         return {"hidden": list(self.hidden), "action_size": int(self.action_size), "normalize": bool(self.normalize),

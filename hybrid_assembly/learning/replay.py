@@ -32,6 +32,12 @@ class Transition:
     """Scalar continuation flag: 0 at a true terminal, 1 otherwise."""
     next_obs: jax.Array
     """Next observation ``s'``."""
+    last: jax.Array | None = None
+    """1 where the episode ended with this transition (terminal or cut), else 0: where an
+    n-step return stops (:func:`sample_nstep`). None where no sampler needs it."""
+    priv: jax.Array | None = None
+    """What only the critic sees (an asymmetric critic): the episode's true cell, the same for
+    ``s`` and ``s'`` (:func:`hybrid_assembly.envs.uncertainty.privileged`). None: nothing."""
 
 
 @struct.dataclass
@@ -110,3 +116,42 @@ def sample(state: ReplayState, key: jax.Array, batch_size: int) -> Any:
     """
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
     return jax.tree_util.tree_map(lambda buf: buf[idx], state.data)
+
+
+@partial(jax.jit, static_argnames=("batch_size", "n", "stride"))
+def sample_nstep(state: ReplayState, key: jax.Array, batch_size: int, n: int, stride: int, gamma: float) -> Transition:
+    """Draws ``batch_size`` n-step transitions from a buffer that ``stride`` lockstep envs fill
+    one step at a time (slot ``i + stride`` is the step after slot ``i`` of the same env).
+
+    For a start slot ``i`` the chain runs ``m <= n`` steps: it stops after a transition whose
+    episode ended (``last``) and before a slot not yet written after ``i``. The result is one
+    :class:`Transition` per draw with ``reward = sum_{j<m} gamma^j r_j``, ``next_obs`` of the
+    chain's last step and ``discount = gamma^(m-1) d_m`` (so the soft Q target's
+    ``gamma * discount`` bootstraps with ``gamma^m`` where the chain did not end at a terminal).
+    ``n = 1`` draws the same transitions as :func:`sample` with the same key. The capacity
+    must be a multiple of ``stride``.
+    """
+    cap = state.capacity
+    if cap % stride:
+        raise ValueError(f"capacity {cap} is not a multiple of the {stride} envs that fill it")
+    data: Transition = state.data
+    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
+    newest = (state.position - 1) % cap
+    ahead = (newest - idx) % cap  # slots written after idx (the ring's order), at most size - 1
+
+    def body(j, carry):
+        ret, scale, alive, end = carry
+        slot = (idx + j * stride) % cap
+        ok = alive & (j * stride <= ahead)
+        r = data.reward[slot]
+        ret = ret + jnp.where(ok, scale * r, 0.0)
+        end = jnp.where(ok, slot, end)
+        alive = ok & (data.last[slot] <= 0)
+        return ret, jnp.where(ok, scale * gamma, scale), alive, end
+
+    init = (jnp.zeros(batch_size), jnp.ones(batch_size), jnp.ones(batch_size, bool), idx)
+    ret, scale, _, end = jax.lax.fori_loop(0, n, body, init)
+    first = jax.tree_util.tree_map(lambda buf: buf[idx], data)
+    # scale = gamma^m after m steps: the discount field carries gamma^(m-1) * d_m.
+    return first.replace(reward=ret, next_obs=data.next_obs[end], discount=scale / gamma * data.discount[end],
+                         last=data.last[end])

@@ -40,10 +40,12 @@ from hybrid_assembly.learning.policy import Policy
 from hybrid_assembly.sim import bench
 
 RUN_FORMAT = "hybrid-assembly-run"
-RUN_VERSION = 2
-"""2: the env state carries named tick and calibration pytrees (TickState, SensorCalibration)
-and checkpoints a policy item; a version-1 run can be neither resumed nor exported (its
-bundles, once written, still load)."""
+RUN_VERSION = 3
+"""3: every episode carries its cell draw (the run's uncertainty), transitions their episode
+end (n-step returns) and the state the behaviour noise (correlated exploration). 2: the env
+state carries named tick and calibration pytrees (TickState, SensorCalibration) and
+checkpoints a policy item. A run of an older version cannot be resumed; its bundles, once
+written, still load."""
 
 _TRAINERS: dict[str, train.Trainer] = {}
 

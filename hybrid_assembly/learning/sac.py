@@ -218,14 +218,18 @@ def make_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Cal
     action_size = actor.action_size
     target_entropy = config.entropy_target(action_size)
 
+    def seen(obs, t: Transition):
+        """The critic's input: the observation, and what only the critic sees (``t.priv``)."""
+        return obs if t.priv is None else jnp.concatenate([obs, t.priv], axis=-1)
+
     def critic_loss(critic_params, target_critic_params, actor_params, log_alpha, t: Transition, key):
         alpha = jnp.exp(log_alpha)
         mean, log_std = actor.apply(actor_params, t.next_obs)
         next_action, next_log_prob = sample_action(mean, log_std, key)
-        q_next = jnp.min(critic.apply(target_critic_params, t.next_obs, next_action))
+        q_next = jnp.min(critic.apply(target_critic_params, seen(t.next_obs, t), next_action))
         target = config.reward_scale * t.reward + config.gamma * t.discount * (q_next - alpha * next_log_prob)
         target = jax.lax.stop_gradient(target)
-        q = critic.apply(critic_params, t.obs, t.action)
+        q = critic.apply(critic_params, seen(t.obs, t), t.action)
         loss = 0.5 * jnp.sum((q - target) ** 2)
         return loss, {"critic_loss": loss, "q1": q[0], "q2": q[1], "q_target": target}
 
@@ -233,7 +237,7 @@ def make_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Cal
         alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
         mean, log_std = actor.apply(actor_params, t.obs)
         action, log_prob = sample_action(mean, log_std, key)
-        q = jnp.min(critic.apply(critic_params, t.obs, action))
+        q = jnp.min(critic.apply(critic_params, seen(t.obs, t), action))
         mean_sq = 0.5 * jnp.sum(mean**2)
         loss = alpha * log_prob - q + config.actor_mean_reg * mean_sq
         return loss, {"actor_loss": loss, "entropy": -log_prob, "actor_mean_sq": mean_sq}
@@ -309,7 +313,8 @@ def _optimizers(config: SACConfig):
     return optax.adam(config.actor_lr), optax.adam(config.critic_lr), optax.adam(config.alpha_lr)
 
 
-def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SACConfig()) -> SACState:
+def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SACConfig(),
+         priv_size: int = 0) -> SACState:
     """Initialises networks, optimisers and temperature; the target critic copies the critic.
 
     Args:
@@ -317,6 +322,7 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SA
       obs_size: Observation dimension.
       action_size: Action dimension.
       config: Hyperparameters.
+      priv_size: Length of what only the critic sees (``Transition.priv``; 0: nothing).
 
     Returns:
       The initial :class:`SACState` (``step = 0``, ``log_alpha = log(init_alpha)``).
@@ -331,7 +337,7 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SA
         bias = jnp.concatenate([jnp.zeros(action_size), jnp.full(action_size, config.actor_init_log_std)])
         actor_params = {"params": {**actor_params["params"], last: {
             "kernel": layer["kernel"] * config.actor_init_scale, "bias": bias.astype(layer["bias"].dtype)}}}
-    critic_params = critic.init(k_critic, obs, act)
+    critic_params = critic.init(k_critic, jnp.zeros((obs_size + priv_size,)), act)
     log_alpha = jnp.asarray(math.log(config.init_alpha), jnp.float32)
     actor_opt, critic_opt, alpha_opt = _optimizers(config)
     return SACState(

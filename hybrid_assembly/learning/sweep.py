@@ -6,10 +6,13 @@ A sweep file is JSON::
       "out": "runs/sweep",                       (optional; --out wins)
       "preset": "paper",                         (optional; a train preset, default cpu)
       "base": {"num_envs": 16, "total_steps": 20000},   dotted TrainConfig paths -> values
-      "grid": {"env.action_space": ["P-9", "P-14"], "seed": [0, 1, 2]}
+      "grid": {"env.action_space": ["P-9", "P-14"], "seed": [0, 1, 2]},
+      "variants": {"defaults": {}, "privileged": {"privileged_critic": true}}   (optional)
     }
 
-The base config is the preset with ``base`` applied on top, then each grid point's values.
+The base config is the preset with ``base`` applied on top, then each grid point's values;
+``variants`` (named sets of overrides that belong together) multiply the grid, each program's
+folder name starting with its variant's name.
 ``experiments/sweep_action_spaces.json`` is an example (Result 1's action spaces at the
 paper's budget).
 
@@ -68,9 +71,12 @@ def load_spec(path: pathlib.Path) -> dict:
         spec = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not valid JSON ({e})") from None
-    unknown = sorted(set(spec) - {"out", "preset", "base", "grid"})
+    unknown = sorted(set(spec) - {"out", "preset", "base", "grid", "variants"})
     if unknown:
-        raise ValueError(f"{path}: unknown keys {unknown} (expected out, preset, base, grid)")
+        raise ValueError(f"{path}: unknown keys {unknown} (expected out, preset, base, grid, variants)")
+    variants = spec.get("variants", {})
+    if not isinstance(variants, dict) or any(not isinstance(v, dict) for v in variants.values()):
+        raise ValueError(f"{path}: 'variants' must map names to objects of field overrides")
     if "preset" in spec and spec["preset"] not in train.PRESETS:
         raise ValueError(f"{path}: unknown preset {spec['preset']!r}; choose one of {sorted(train.PRESETS)}")
     grid = spec.get("grid", {})
@@ -95,15 +101,21 @@ def expand(spec: dict) -> list[Variant]:
         else:
             groups.append(cur); cur = [s]
     groups.append(cur)
+    named = spec.get("variants") or {None: {}}
     out = []
-    for values in itertools.product(*grid.values()) if grid else [()]:
-        ov = dict(zip(keys, values))
-        cfg = configs.override(base_cfg, ov)
-        for g in groups:
-            c = dataclasses.replace(cfg, seed=g[0], num_seeds=len(g))
-            name = "_".join(f"{k.split('.')[-1]}={_slug(v)}" for k, v in ov.items()) or "base"
-            name += f"_seed={g[0]}" + (f"-{g[-1]}" if len(g) > 1 else "")
-            out.append(Variant(name=name, overrides=ov, config=c))
+    for vname, vov in named.items():
+        vov = {configs.resolve_path(base_cfg, k): v for k, v in vov.items()}
+        for values in itertools.product(*grid.values()) if grid else [()]:
+            gov = dict(zip(keys, values))
+            ov = {**vov, **gov}
+            cfg = configs.override(base_cfg, ov)
+            for g in groups:
+                c = dataclasses.replace(cfg, seed=g[0], num_seeds=len(g))
+                parts = ([_slug(vname)] if vname is not None else []) + [f"{k.split('.')[-1]}={_slug(v)}"
+                                                                        for k, v in gov.items()]
+                name = "_".join(parts) or "base"
+                name += f"_seed={g[0]}" + (f"-{g[-1]}" if len(g) > 1 else "")
+                out.append(Variant(name=name, overrides=ov, config=c))
     return out
 
 

@@ -35,8 +35,8 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from hybrid_assembly import envs, paths
+from hybrid_assembly.envs import l_insertion, uncertainty
 from hybrid_assembly.envs.l_insertion import env as env_lib
-from hybrid_assembly.envs.l_insertion import randomize
 from hybrid_assembly.imitation import demos_io, guidance, skill
 from hybrid_assembly.learning import replay, sac
 from hybrid_assembly.learning.policy import Policy, RunningStats
@@ -52,8 +52,10 @@ compiled training program (runs that differ only in such fields share one compil
 class TrainConfig:
     """Everything that defines a combined-learning run (written as ``config.json``)."""
 
-    env: env_lib.LInsertionConfig = env_lib.LInsertionConfig()
-    """The L-insertion task (action space: ``env.action_space``)."""
+    env: env_lib.LInsertionConfig = env_lib.LInsertionConfig(uncertainty=l_insertion.ROBUST)
+    """The task (action space: ``env.action_space``) and the distribution of cells it trains
+    and evaluates on (``env.uncertainty``; default the L insertion's ``robust`` one:
+    :func:`make_config` takes another task's, or ``nominal``)."""
     framework: str = "hgcil"
     """Trajectory framework: hgcil (ours), gcbc, bc, recorded or vanilla (no trajectory learning)."""
     subgoal_every: int = 50
@@ -97,6 +99,12 @@ class TrainConfig:
     random_warmup: bool = False
     """Act uniformly at random until ``learning_starts`` (else with the initial policy, whose
     samples already spread over the action box)."""
+    exploration_corr: float = 0.0
+    """Correlation rho of the behaviour policy's noise from one step to the next in each env
+    (an AR(1) process with the standard normal as its marginal: ``eps_t = rho eps_{t-1} +
+    sqrt(1 - rho^2) xi_t``): 0 is SAC's independent sample per step; 0.9 holds a push for
+    about 10 policy steps (0.5 s), long enough to move a jammed part (colored-noise exploration,
+    Eberhard et al. 2023). Only what the envs act with changes; the losses are SAC's."""
     deterministic_envs: int = 0
     """Envs (of ``num_envs``) that act with the deterministic policy ``tanh(mean)`` instead of a
     sample; their transitions enter the replay like the others (SAC is off-policy), so the
@@ -105,12 +113,13 @@ class TrainConfig:
     """Replay slots per seed."""
     normalize_obs: bool = True
     """Running mean/std normalisation of observations for actor and critics."""
-    domain_randomization: bool = False
-    """Train each env slot on its own randomised cell (``randomization``: clearance, friction,
-    grasp offset and tilt, servo stiffness, per slot for the whole run, the same draws for every
-    seed; plus a per-episode F/T offset). Evaluation stays on the nominal cell."""
-    randomization: randomize.RandomizationConfig = randomize.RandomizationConfig()
-    """Ranges of the domain randomisation (used when ``domain_randomization`` is on)."""
+    n_step: int = 1
+    """Steps of reward summed in the critics' target before bootstrapping (n-step returns,
+    cut at episode ends; :func:`hybrid_assembly.learning.replay.sample_nstep`)."""
+    privileged_critic: bool = False
+    """The critics also see the episode's true cell (fixture belief error, F/T offset,
+    clearance, friction, grasp, servos; :func:`hybrid_assembly.envs.uncertainty.privileged`),
+    which the actor never does (an asymmetric critic): acting and deployment are unchanged."""
     eval_every: int = dataclasses.field(default=10, metadata=_LOOP)
     """Epochs between evaluations (and the last epoch always)."""
     eval_envs: int = 8
@@ -130,16 +139,21 @@ class TrainConfig:
     def __post_init__(self):
         guidance.check_framework(self.framework)
         positive = ("subgoal_every", "num_envs", "num_seeds", "total_steps", "steps_per_epoch", "updates_per_step",
-                    "replay_capacity", "eval_every", "eval_envs", "checkpoint_every", "keep_checkpoints")
+                    "replay_capacity", "eval_every", "eval_envs", "checkpoint_every", "keep_checkpoints", "n_step")
         for f in positive:
             if getattr(self, f) < 1:
                 raise ValueError(f"{f} must be >= 1, got {getattr(self, f)}")
         if self.learning_starts < 0:
             raise ValueError("learning_starts must be >= 0")
+        if not 0.0 <= self.exploration_corr < 1.0:
+            raise ValueError(f"exploration_corr must be in [0, 1), got {self.exploration_corr}")
         if not 0 <= self.deterministic_envs <= self.num_envs:
             raise ValueError(f"deterministic_envs must be in [0, num_envs={self.num_envs}], got {self.deterministic_envs}")
         if self.replay_capacity < self.num_envs:
             raise ValueError(f"replay_capacity ({self.replay_capacity}) must hold one step of {self.num_envs} envs")
+        if self.n_step > 1 and self.replay_capacity % self.num_envs:
+            raise ValueError(f"n_step > 1 needs replay_capacity ({self.replay_capacity}) to be a multiple of num_envs "
+                             f"({self.num_envs})")
 
     @property
     def steps_per_epoch_env(self) -> int:
@@ -174,14 +188,16 @@ PRESETS: dict[str, dict[str, Any]] = {
 steps, 16 updates of 512 per step)."""
 
 
-def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None, task: str = "l_insertion") -> TrainConfig:
-    """A :class:`TrainConfig` for ``task`` (``envs.names()``: its env config is the starting
-    point) from a preset and dotted-path overrides."""
+def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None, task: str = "l_insertion",
+                uncertainty: str = "robust") -> TrainConfig:
+    """A :class:`TrainConfig` for ``task`` (``envs.names()``: its env config on its
+    ``uncertainty`` distribution, ``robust`` or ``nominal``, is the starting point) from a
+    preset and dotted-path overrides."""
     from hybrid_assembly import configs
 
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-    base = TrainConfig() if task == "l_insertion" else TrainConfig(env=envs.default_config(task))
+    base = TrainConfig(env=envs.default_config(task, uncertainty))
     return configs.override(configs.override(base, PRESETS[preset]), overrides or {})
 
 
@@ -206,11 +222,16 @@ class TrainState:
     """int32 epochs done."""
     eval_keys: jax.Array
     """[eval_envs] reset keys of the evaluation episodes (the same start poses at every evaluation)."""
+    noise: jax.Array
+    """[N, action] the behaviour policy's standard-normal noise of the last step (its AR(1)
+    state with ``exploration_corr``)."""
 
 
 EPISODE_KEYS = ("episodes", "return_sum", "successes", "force_violations")
-EVAL_KEYS = ("return", "success", "time_to_insert", "peak_force", "max_peak_force", "force_violation", "ik_fail",
-             "jvel_limited", "episode_steps")
+EVAL_KEYS = ("return", "success", "success_lo", "success_hi", "time_to_insert", "time_to_insert_ci", "peak_force",
+             "peak_force_ci", "max_peak_force", "force_violation", "ik_fail", "jvel_limited", "episode_steps")
+"""What every evaluation reports (:func:`hybrid_assembly.sim.rollout.summarize`): the 95 %
+intervals of success (``_lo``/``_hi``), time to insert and peak force (``_ci``: half-widths)."""
 
 
 def check_init_policy(cfg: TrainConfig, init: Policy, obs_size: int, action_size: int) -> None:
@@ -249,56 +270,31 @@ def policy_of(cfg: TrainConfig, ts: TrainState) -> Policy:
 
 
 def behaviour_actions(cfg: TrainConfig, pol: Policy, obs: jax.Array, keys: tuple[jax.Array, jax.Array],
-                      env_steps) -> jax.Array:
-    """The actions training takes in its ``[num_envs, obs]`` envs: samples of the policy (key
-    ``keys[0]``), but ``tanh(mean)`` in the first ``cfg.deterministic_envs`` envs, and uniform
+                      env_steps, noise: jax.Array | None = None) -> tuple[jax.Array, jax.Array | None]:
+    """``(actions, noise)``: the actions training takes in its ``[num_envs, obs]`` envs and the
+    noise it took them with. Samples of the policy (key ``keys[0]``; with
+    ``cfg.exploration_corr`` the noise continues ``noise``, the last step's, as an AR(1)
+    process), but ``tanh(mean)`` in the first ``cfg.deterministic_envs`` envs, and uniform
     noise (key ``keys[1]``) everywhere while ``env_steps < learning_starts`` if ``cfg.random_warmup``."""
     k_act, k_rand = keys
-    action = pol.act(obs, k_act, deterministic=False)
+    if cfg.exploration_corr > 0:
+        rho = cfg.exploration_corr
+        xi = jax.random.normal(k_act, (obs.shape[0], pol.action_size))
+        noise = rho * noise + jnp.sqrt(1.0 - rho**2) * xi
+        action = pol.act_with_noise(obs, noise)
+    else:
+        action = pol.act(obs, k_act, deterministic=False)
     if cfg.deterministic_envs:
         det = jnp.arange(obs.shape[0])[:, None] < cfg.deterministic_envs
         action = jnp.where(det, pol.act(obs), action)
     a_rand = jax.random.uniform(k_rand, action.shape, minval=-1.0, maxval=1.0)
-    return jnp.where(cfg.random_warmup & (env_steps < cfg.learning_starts), a_rand, action)
+    return jnp.where(cfg.random_warmup & (env_steps < cfg.learning_starts), a_rand, action), noise
 
 
 def eval_keys(seed, n: int) -> jax.Array:
     """Reset keys of the ``n`` fixed evaluation starts of seed ``seed`` (the same at every
     evaluation, and for the policy-free baselines of ``experiments/baselines.py``)."""
     return jax.random.split(jax.random.PRNGKey(seed + 1_000_003), n)
-
-
-def training_env_config(cfg: TrainConfig) -> env_lib.LInsertionConfig:
-    """The env config training acts in: ``cfg.env``, with the per-episode F/T offset and
-    fixture belief error ranges of the domain randomisation when it is on (evaluation uses
-    ``cfg.env`` itself)."""
-    if not cfg.domain_randomization:
-        return cfg.env
-    return dataclasses.replace(cfg.env, ft_bias_range=tuple(cfg.randomization.ft_bias),
-                               fixture_error_range=tuple(cfg.randomization.fixture_error))
-
-
-def randomized_vmaps(cfg: TrainConfig, genv: guidance.GuidedEnv):
-    """``(v_reset, v_step)`` over the ``num_envs`` slots, each slot on its own randomised model
-    (:mod:`hybrid_assembly.envs.l_insertion.randomize`, keys from ``cfg.seed``): the base env's
-    ``sys`` is swapped for the slot's while its reset or step is traced, and put back after.
-    The env is ``genv``'s trajectory level around :func:`training_env_config`'s env."""
-    genv = genv.around(envs.load("l_insertion", config=training_env_config(cfg)))
-    base = genv.unwrapped
-    fn = randomize.make_randomization_fn(base.mj_model, cfg.env.scene, cfg.randomization)
-    sys_v, in_axes = fn(base.sys, jax.random.split(jax.random.PRNGKey(cfg.seed + 2_000_003), cfg.num_envs))
-
-    def on(sys, f, *args):
-        old = base.sys
-        base.sys = sys
-        try:
-            return f(*args)
-        finally:
-            base.sys = old
-
-    v_reset = jax.vmap(lambda sys, k: on(sys, genv.reset, k), in_axes=(in_axes, 0))
-    v_step = jax.vmap(lambda sys, s, a: on(sys, genv.step, s, a), in_axes=(in_axes, 0, 0))
-    return (lambda keys: v_reset(sys_v, keys)), (lambda s, a: v_step(sys_v, s, a))
 
 
 def build_env(cfg: TrainConfig, policy: skill.SkillPolicy | None, reference: np.ndarray | None) -> guidance.GuidedEnv:
@@ -337,20 +333,21 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
     n, act_size = cfg.num_envs, genv.action_size
     obs_size = genv.observation_size
     scfg = cfg.sac
-    v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)  # evaluation: the nominal cell
-    if cfg.domain_randomization:
-        t_reset, t_step = randomized_vmaps(cfg, genv)
-    else:
-        t_reset, t_step = v_reset, v_step
+    # Training and evaluation step the same env: every episode draws its own cell from the run's
+    # uncertainty (``cfg.env.uncertainty``); the evaluation's cells come from its fixed keys.
+    v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
+    base = genv.unwrapped
+    priv_size = uncertainty.PRIVILEGED_SIZE
     ep_len = cfg.env.episode_length
 
     def init_one(seed):
         key = jax.random.PRNGKey(seed)
         k_sac, k_env, k_run = jax.random.split(key, 3)
-        example = Transition(jnp.zeros(obs_size), jnp.zeros(act_size), jnp.zeros(()), jnp.zeros(()), jnp.zeros(obs_size))
-        env_state = t_reset(jax.random.split(k_env, n))
+        example = Transition(jnp.zeros(obs_size), jnp.zeros(act_size), jnp.zeros(()), jnp.zeros(()), jnp.zeros(obs_size),
+                             last=jnp.zeros(()), priv=jnp.zeros(priv_size) if cfg.privileged_critic else None)
+        env_state = v_reset(jax.random.split(k_env, n))
         return TrainState(
-            sac=sac.init(k_sac, obs_size, act_size, scfg),
+            sac=sac.init(k_sac, obs_size, act_size, scfg, priv_size if cfg.privileged_critic else 0),
             buffer=replay.init(cfg.replay_capacity, example),
             obs_stats=RunningStats.create(obs_size).update(env_state.obs),
             env_state=env_state,
@@ -359,12 +356,16 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
             env_steps=jnp.zeros((), jnp.int32),
             epoch=jnp.zeros((), jnp.int32),
             eval_keys=eval_keys(seed, cfg.eval_envs),
+            noise=jax.random.normal(jax.random.fold_in(k_run, 7), (n, act_size)),
         )
 
     def update_fn(sac_state, buffer, pol: Policy, key):
         def one(s, k):
             k1, k2 = jax.random.split(k)
-            b = replay.sample(buffer, k1, scfg.batch_size)
+            if cfg.n_step > 1:
+                b = replay.sample_nstep(buffer, k1, scfg.batch_size, cfg.n_step, n, scfg.gamma)
+            else:
+                b = replay.sample(buffer, k1, scfg.batch_size)
             b = b.replace(obs=pol.prepare(b.obs), next_obs=pol.prepare(b.next_obs))
             return sac.update(s, b, k2)
 
@@ -373,12 +374,13 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
     def train_step(ts: TrainState, pool):
         key, k_act, k_rand, k_upd = jax.random.split(ts.key, 4)
         obs = ts.env_state.obs
-        action = behaviour_actions(cfg, policy_of(cfg, ts), obs, (k_act, k_rand), ts.env_steps)
-        nxt = t_step(ts.env_state, action)
+        action, noise = behaviour_actions(cfg, policy_of(cfg, ts), obs, (k_act, k_rand), ts.env_steps, ts.noise)
+        nxt = v_step(ts.env_state, action)
         m = nxt.metrics
         terminal = (m["success"] > 0) | nxt.pipeline_state.tick.stopped | (m["nan"] > 0)
+        priv = jax.vmap(base.privileged)(ts.env_state.pipeline_state) if cfg.privileged_critic else None
         tr = Transition(obs=obs, action=action, reward=nxt.reward, discount=1.0 - terminal.astype(jnp.float32),
-                        next_obs=nxt.obs)
+                        next_obs=nxt.obs, last=nxt.done, priv=priv)
         buffer = replay.insert(ts.buffer, tr)
         obs_stats = ts.obs_stats.update(nxt.obs) if cfg.normalize_obs else ts.obs_stats
         done = nxt.done > 0
@@ -389,7 +391,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         env_state = rollout.where_done(done, pool, nxt)
         env_steps = ts.env_steps + n
         ts = ts.replace(buffer=buffer, obs_stats=obs_stats, env_state=env_state, ep_return=jnp.where(done, 0.0, ep_ret),
-                        key=key, env_steps=env_steps)
+                        key=key, env_steps=env_steps, noise=ts.noise if noise is None else noise)
         pol = policy_of(cfg, ts)
 
         def learn(s):
@@ -405,7 +407,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
 
     def epoch_one(ts: TrainState):
         key, k_pool = jax.random.split(ts.key)
-        pool = t_reset(jax.random.split(k_pool, n))
+        pool = v_reset(jax.random.split(k_pool, n))
         ts = ts.replace(key=key)
         ts, (losses, ep, learned) = jax.lax.scan(lambda c, _: train_step(c, pool), ts, None,
                                                  length=cfg.steps_per_epoch)

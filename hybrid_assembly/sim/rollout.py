@@ -123,13 +123,40 @@ def run_episodes(v_step: Callable, act: Callable, state, max_steps: int) -> Epis
     return rollout(lambda s, i: v_step(s, act(s)), state, max_steps)[0]
 
 
+Z95 = 1.959964
+"""The normal quantile of a two-sided 95 % interval."""
+
+
+def wilson_interval(k, n, z: float = Z95):
+    """``(lo, hi)``: Wilson's score interval for ``k`` successes in ``n`` trials (95 % by
+    default); sound at 0 and n, where the normal approximation collapses to a point."""
+    n = jnp.maximum(jnp.asarray(n, jnp.float32), 1.0)
+    p = jnp.asarray(k, jnp.float32) / n
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z * jnp.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+    return centre - half, centre + half
+
+
+def _mean_ci(x, mask, z: float = Z95):
+    """Mean of ``x`` over ``mask`` and the half-width of its 95 % interval (normal
+    approximation, sample std); NaN where ``mask`` holds fewer than one / two entries."""
+    k = jnp.sum(mask)
+    mean = jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(k, 1)
+    var = jnp.sum(jnp.where(mask, (x - mean) ** 2, 0.0)) / jnp.maximum(k - 1, 1)
+    return jnp.where(k > 0, mean, jnp.nan), jnp.where(k > 1, z * jnp.sqrt(var / jnp.maximum(k, 1)), jnp.nan)
+
+
 def summarize(stats: EpisodeStats, policy_dt: float) -> dict[str, jax.Array]:
-    """Batch means: return, success rate, time to insert (seated episodes) [s], peak force
-    (mean and max), fail-safe rates and counts, episode length."""
+    """Batch means: return, success rate with its 95 % interval (Wilson: ``success_lo``,
+    ``success_hi``), time to insert (seated episodes) [s] and peak force [N] with the
+    half-widths of their 95 % intervals (``*_ci``), the largest peak, fail-safe rates and
+    counts, episode length."""
     succ, peak = stats.success, stats.peak_force
-    t_ins = jnp.sum(jnp.where(succ, stats.steps, 0.0)) / jnp.maximum(jnp.sum(succ), 1) * policy_dt
-    return {"return": jnp.mean(stats.ret), "success": jnp.mean(succ),
-            "time_to_insert": jnp.where(jnp.any(succ), t_ins, jnp.nan), "peak_force": jnp.mean(peak),
+    t_ins, t_ci = _mean_ci(stats.steps * policy_dt, succ)
+    peak_mean, peak_ci = _mean_ci(peak, jnp.ones_like(succ))
+    lo, hi = wilson_interval(jnp.sum(succ), succ.size)
+    return {"return": jnp.mean(stats.ret), "success": jnp.mean(succ), "success_lo": lo, "success_hi": hi,
+            "time_to_insert": t_ins, "time_to_insert_ci": t_ci, "peak_force": peak_mean, "peak_force_ci": peak_ci,
             "max_peak_force": jnp.max(peak), "force_violation": jnp.mean(stats.force_violation),
             "ik_fail": jnp.mean(stats.ik_fail), "jvel_limited": jnp.mean(stats.jvel_limited),
             "episode_steps": jnp.mean(stats.steps)}

@@ -166,6 +166,43 @@ def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: flo
     )
 
 
+def believed_to_true(pose, fixture) -> np.ndarray:
+    """Task-frame poses ``[..., 6]`` in the frame where the robot believes the fixture is, as
+    poses in the true fixture's frame, for belief errors ``fixture = (dx, dy, yaw)`` (the
+    episode's :attr:`~hybrid_assembly.envs.l_insertion.env.SensorCalibration.fixture`: the
+    believed frame sits at ``(dx, dy)``, turned by ``yaw`` about z, in the true one)."""
+    pose = np.asarray(pose, float)
+    dx, dy, yaw = (np.asarray(f, float)[..., None] for f in np.moveaxis(np.asarray(fixture, float), -1, 0))
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, y = pose[..., 0:1], pose[..., 1:2]
+    return np.concatenate([dx + c * x - s * y, dy + s * x + c * y, pose[..., 2:5], pose[..., 5:6] + yaw], axis=-1)
+
+
+def true_to_believed(pose, fixture) -> np.ndarray:
+    """The inverse of :func:`believed_to_true`."""
+    pose = np.asarray(pose, float)
+    dx, dy, yaw = (np.asarray(f, float)[..., None] for f in np.moveaxis(np.asarray(fixture, float), -1, 0))
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, y = pose[..., 0:1] - dx, pose[..., 1:2] - dy
+    return np.concatenate([c * x + s * y, -s * x + c * y, pose[..., 2:5], pose[..., 5:6] - yaw], axis=-1)
+
+
+def oracle_targets(env: env_lib.LInsertion, start_poses, fixtures, length: int) -> np.ndarray:
+    """``[B, length, 6]`` tracking targets of the scripted path of a robot that knows where the
+    fixture truly is: each episode's path (the task's waypoints at its segment speeds) is laid
+    in the true fixture's frame from the episode's start and expressed in the frame the robot
+    works in. ``start_poses [B, 6]`` are the measured (believed-frame) starts, ``fixtures
+    [B, 3]`` the episodes' belief errors. The path's last target is held to ``length``."""
+    cfg = env.config
+    out = []
+    for p0, fx in zip(np.asarray(start_poses), np.asarray(fixtures)):
+        wps = waypoints(believed_to_true(p0, fx), "insertion", cfg.scene)
+        t = time_parameterize(wps, cfg.scene.segment_speeds(), env.dt)
+        t = np.concatenate([t, np.repeat(t[-1:], max(0, length - len(t)), axis=0)])[:length]
+        out.append(true_to_believed(t, fx))
+    return np.asarray(out, np.float32)
+
+
 def kinematic_min_distance(env: env_lib.LInsertion, wps: np.ndarray, samples_per_segment: int = 40) -> float:
     """Smallest part-fixture signed distance [m] along a waypoint path placed by exact IK.
 

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# One GPU call for any sweep file (e.g. the learning variants of docs/learning.md):
+#   1. install the carried wheels;
+#   2. unpack what earlier calls brought back (gpu_results/NAME.tar.gz, carried), so finished
+#      programs are skipped and cut ones resume;
+#   3. `sweep SPEC --jobs JOBS` under a time limit (LIMIT s): JOBS programs at once on the one
+#      GPU, each in its own process;
+#   4. the sweep's table of what is there; everything but checkpoints packed into
+#      $OUT/NAME.tar.gz (the runs' metrics.csv, config.json, logs).
+# Run from the repo root through the device tool, carrying .whl (and gpu_results if present):
+#   SPEC=experiments/learning_variants_gpu.json JOBS=6 LIMIT=500 bash benchmarks/gpu_sweep_session.sh
+# Back here: mkdir -p gpu_results && cp FILES_AT/NAME.tar.gz gpu_results/, then
+#   tar xzf gpu_results/NAME.tar.gz -C runs/ and `hybrid-assembly experiment compare` the runs.
+set -uo pipefail
+OUT="${OUT:-/tmp/out}"; mkdir -p "$OUT"
+SPEC="${SPEC:?set SPEC to a sweep file}"; JOBS="${JOBS:-4}"; LIMIT="${LIMIT:-480}"
+NAME="$(basename "$SPEC" .json)"
+LOG="$OUT/gpu_sweep_$NAME.log"
+exec > >(tee -a "$LOG") 2>&1
+source benchmarks/gpu_setup.sh
+export XLA_PYTHON_CLIENT_PREALLOCATE=false
+export HYBRID_ASSEMBLY_CACHE_DIR="${HYBRID_ASSEMBLY_CACHE_DIR:-/tmp/xla-cache}"
+RUNS=/tmp/runs; mkdir -p "$RUNS"
+if [ -f "gpu_results/$NAME.tar.gz" ]; then
+  tar xzf "gpu_results/$NAME.tar.gz" -C "$RUNS" && stamp "unpacked $(ls "$RUNS/$NAME" | wc -l) entries from earlier calls"
+fi
+CLI="python -m hybrid_assembly.cli"
+stamp "== sweep $SPEC, $JOBS at a time, limit $LIMIT s"
+timeout "$LIMIT" $CLI sweep "$SPEC" --out "$RUNS/$NAME" --jobs "$JOBS" ${ONLY:+--only $ONLY}
+stamp "sweep exit $?"
+nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv,noheader
+tar czf "$OUT/$NAME.tar.gz" --exclude=checkpoints --exclude=policies --exclude=bundle --exclude=tb -C "$RUNS" "$NAME"
+ls -la "$OUT"
+stamp "== done"
