@@ -187,7 +187,9 @@ def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
     p0 = np.asarray(b.env_config.start_pose) + np.array([0.002, 0, 0.003, 0, 0.02, 0])
     sim, q0, ref, q, qd, tcp = _recorded_stream(b, p0)
     fake = _FakeRTDE(q, qd, tcp)
-    ur = deploy.URRtdeRobot(control=fake, receive=fake)
+    # The fake's clock, not the wall clock: on a loaded CI machine a 2 ms cycle of this Python
+    # loop overruns, and five in a row stop the arm (the fault the overrun test checks).
+    ur = deploy.URRtdeRobot(control=fake, receive=fake, clock=fake.clock)
     got = deploy.Deployer(b, ur).run_episode(q0, max_steps=4)
     servo = [c for c in fake.calls if c[0] == "servoJ"]
     assert [c[0] for c in fake.calls[:4]] == ["setTcp", "setPayload", "moveJ", "zeroFtSensor"]

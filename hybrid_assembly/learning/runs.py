@@ -628,15 +628,19 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
     plot_curves(run_dir / "curves.png", history, f"{cfg.framework} + SAC, {cfg.env.action_space}")
     if finished:
         last = [r for r in history if r["epoch"] == cfg.num_epochs]
+        init = [r for r in history if r["epoch"] == 0 and not math.isnan(r["eval_success"])]
         summary = {"epochs": cfg.num_epochs, "env_steps_per_seed": last[0]["env_steps"] if last else None,
                    "wall_s": wall, "first_target": first, "success_target": cfg.success_target,
                    "final_eval": {k: [r["eval_" + k] for r in last] for k in train.EVAL_KEYS},
+                   "initial_eval": ({k: [r["eval_" + k] for r in init] for k in train.EVAL_KEYS} if init else None),
                    "final_success_mean": float(np.mean([r["eval_success"] for r in last])) if last else None}
         (run_dir / "final.json").write_text(json.dumps(summary, indent=1))
         log(f"done in {wall:.0f} s: final evaluation success {summary['final_success_mean']:.2f} (mean of "
             f"{cfg.num_seeds} seed(s)); " + (f"{cfg.success_target:.0%} first reached at {first['wall_s']:.0f} s, "
                                               f"{first['env_steps']} env steps" if first else
                                               f"{cfg.success_target:.0%} success not reached"))
+        for line in initial_vs_final(history, cfg):
+            log(line)
     return RunResult(run_dir=run_dir, history=history, epochs_done=epoch, finished=finished, wall_s=wall,
                      first_target_wall_s=first["wall_s"] if first else None,
                      first_target_env_steps=first["env_steps"] if first else None, state=ts)
@@ -674,12 +678,43 @@ def _fmt_eta(seconds: float) -> str:
         f"{seconds // 60}:{seconds % 60:02d}"
 
 
+def eval_summary(r: dict) -> str:
+    """One seed's evaluation as ``0.62 [0.45-0.76], insert 8.1 ± 0.9 s, peak 14.2 ± 1.0 N``
+    (95 % intervals: Wilson for success, normal for the means)."""
+    out = f"{r['eval_success']:.2f} [{r['eval_success_lo']:.2f}-{r['eval_success_hi']:.2f}]"
+    t, tci = r["eval_time_to_insert"], r["eval_time_to_insert_ci"]
+    if not math.isnan(t):
+        out += f", insert {t:.1f}" + ("" if math.isnan(tci) else f" ± {tci:.1f}") + " s"
+    pk, pci = r["eval_peak_force"], r["eval_peak_force_ci"]
+    return out + f", peak {pk:.1f}" + ("" if math.isnan(pci) else f" ± {pci:.1f}") + " N"
+
+
 def _log_epoch(log, epoch, cfg, rows, evaluated, wall, eta: float | None = None):
     mean = lambda k: float(np.nanmean([r[k] for r in rows])) if any(not math.isnan(r[k]) for r in rows) else float("nan")
     line = (f"epoch {epoch:>4}/{cfg.num_epochs}  steps {rows[0]['env_steps']:>9,}  {rows[0]['env_steps_per_s']:>9,.0f}/s  "
             f"train return {_fmt(mean('train_return'), '7.1f')} success {_fmt(mean('train_success'))}  "
             f"alpha {_fmt(mean('alpha'), '.3f')}")
     if evaluated:
-        line += (f"  | eval success {_fmt(mean('eval_success'))} return {_fmt(mean('eval_return'), '.1f')} "
-                 f"peak {_fmt(mean('eval_peak_force'), '.1f')} N")
+        if len(rows) == 1:
+            line += f"  | eval success {eval_summary(rows[0])}"
+        else:
+            line += (f"  | eval success {mean('eval_success'):.2f} (seeds " +
+                     " ".join(f"{r['eval_success']:.2f}" for r in rows) + f") peak {_fmt(mean('eval_peak_force'), '.1f')} N")
     log(line + f"  [{wall:.0f} s" + (f", ETA {_fmt_eta(eta)}]" if eta is not None else "]"))
+
+
+def initial_vs_final(history: list[dict], cfg: train.TrainConfig) -> list[str]:
+    """Per seed: the initial policy's evaluation (epoch 0) against the final one's, with their
+    95 % intervals and the change in success (points). Empty where either is missing."""
+    lines = []
+    for i in range(cfg.num_seeds):
+        seed = cfg.seed + i
+        ev = [r for r in history if r["seed"] == seed and not math.isnan(r["eval_success"])]
+        first = next((r for r in ev if r["epoch"] == 0), None)
+        last = next((r for r in ev if r["epoch"] == cfg.num_epochs), None)
+        if first is None or last is None:
+            continue
+        gain = 100 * (last["eval_success"] - first["eval_success"])
+        lines.append(f"seed {seed}: initial policy {eval_summary(first)}; final policy {eval_summary(last)} "
+                     f"({gain:+.0f} points, {cfg.eval_envs} held-out episodes)")
+    return lines
