@@ -10,7 +10,7 @@
 # Run from the repo root through the device tool, carrying .whl (and gpu_results if present):
 #   RESULT=result2 JOBS=4 LIMIT=480 HYBRID_ASSEMBLY_GIT_SHA=$(git rev-parse HEAD) bash benchmarks/gpu_results_session.sh
 # ONLY="framework=hgcil ..." restricts the programs. Back here: tar xzf the archive into
-# gpu_results/ (ignored) and carry that folder next time; the README's tables come from its
+# gpu_results/ (ignored) and carry that folder next time; docs/learning.md's tables come from its
 # curves.csv / final.csv.
 set -uo pipefail
 OUT="${OUT:-/tmp/out}"; mkdir -p "$OUT"

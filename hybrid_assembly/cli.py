@@ -609,6 +609,9 @@ class DeployRun:
     out: pathlib.Path | None = None
     """Folder for episode_*.npz logs, summary.json and fig8.png (default runs/deploy/NAME, NAME the
     bundle's folder, or its run's folder for RUN/bundle)."""
+    set: Assignments = ()
+    """The deployed cell's env config as FIELD=VALUE (e.g. scene.clearance=0.0008, start_range=[...]):
+    the world differs from the one trained on; the policy is unchanged."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -641,6 +644,8 @@ class DeployEval:
     """Seed of the start poses."""
     out: pathlib.Path = pathlib.Path("runs/deploy_eval")
     """Folder for sim_to_sim.csv and summary.json."""
+    set: Assignments = ()
+    """The evaluated cell's env config as FIELD=VALUE (both the MJX env and the CPU wrapper)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -661,8 +666,11 @@ def cmd_deploy_run(a: DeployRun) -> int:
     if a.video is not None and a.robot != "mujoco":
         print("error: --video needs the simulated robot", file=sys.stderr)
         return 2
+    if a.episodes < 1 or (a.max_steps is not None and a.max_steps < 1):
+        print("error: --episodes and --max-steps must be >= 1", file=sys.stderr)
+        return 2
     try:
-        b = bundle.load(a.bundle)
+        b = bundle.load(a.bundle).with_world(_assignments(a.set))
         fixture = deploy.FixtureCalibration.load(a.fixture) if a.fixture is not None else None
         robot = deploy.URRtdeRobot(a.host) if a.robot == "ur-rtde" else None
         task = a.task or type(b.env_config.scene).task  # --compare must be a policy of the same task
@@ -675,7 +683,7 @@ def cmd_deploy_run(a: DeployRun) -> int:
     out = a.out or pathlib.Path("runs/deploy") / name
     print(f"deploying {a.bundle} ({b.framework} + SAC, {b.env_config.action_space}) on {a.robot}: {a.episodes} episode(s)")
     try:
-        summary = deploy.run_episodes(dep, deploy.sample_start_poses(b.env_config, a.episodes, a.seed), out,
+        summary = deploy.run_episodes(dep, deploy.sample_start_poses(b.world_config, a.episodes, a.seed), out,
                                       max_steps=a.max_steps, video=a.video, compare=compare,
                                       meta={"bundle": str(a.bundle), "robot": a.robot,
                                             "fixture": dataclasses.asdict(fixture) if fixture else None})
@@ -721,9 +729,12 @@ def cmd_deploy_eval(a: DeployEval) -> int:
 
     from hybrid_assembly.deployment import bundle, deploy
 
+    if a.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
     try:
-        b = bundle.load(a.bundle)
-    except bundle.BundleError as e:
+        b = bundle.load(a.bundle).with_world(_assignments(a.set))
+    except (bundle.BundleError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     rows, summary = deploy.sim_to_sim(b, a.episodes, a.seed)

@@ -47,6 +47,7 @@ def _slot_starts(wrapped, n, steps):
     return qpos, np.stack(dones), np.stack(truncs)
 
 
+@pytest.mark.slow  # CI time (about a minute of MJX compilation on 2 cores)
 def test_brax_wrap_truncates_timeouts_and_resets_to_fresh_starts():
     from hybrid_assembly.learning import brax_training
 

@@ -1,6 +1,8 @@
 import subprocess
 import sys
 
+import pytest
+
 from hybrid_assembly import cli
 
 
@@ -37,6 +39,13 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
         (["deploy", "eval", "--bundle", str(blocker)], "is not a policy bundle"),
         (["sweep", str(missing)], "not found"),
         (["experiment", "baselines", "--starts", "0"], "--starts must be >= 1"),
+        (["deploy", "run", "--episodes", "0"], "--episodes and --max-steps must be >= 1"),
+        (["deploy", "run", "--episodes", "-2"], "--episodes and --max-steps must be >= 1"),
+        (["deploy", "eval", "--episodes", "0"], "--episodes must be >= 1"),
+        (["deploy", "run", "--set", "scene.clearence=0.0008"], "unknown config field"),
+        (["deploy", "eval", "--set", "start_range=[0.01]"], "start_range must have 6 entries"),
+        (["env", "rollout", "--out", str(tmp_path / "r"), "--set", "start_pose=[NaN, 0, 0.04, 0, 0, 0]"],
+         "start_pose must be finite"),
         (["bench", "tick", "--parts", "measure", "gravity", "--out", str(tmp_path / "t.jsonl")], "unknown --parts ['gravity']"),
     ]
     for argv, needle in cases:
@@ -47,6 +56,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
 
 
+@pytest.mark.slow  # CI time (about a minute of MJX compilation on 2 cores)
 def test_rollout_writes_plot_and_csv(tmp_path):
     # Noise off: the same env and path as the session's scripted_runs fixture, so the two share
     # one compilation through the session's XLA cache (the subprocess inherits it).

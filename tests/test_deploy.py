@@ -497,3 +497,34 @@ def test_deploy_stress_conditions_change_the_world_not_the_belief(tiny_bundle, t
     assert (out / path.name / "biased_sensor" / "episode_000.txt").exists()
     assert cli.main(["deploy", "stress", "--bundles", str(path), "--conditions", "underwater"]) == 2
     assert "unknown condition" in capsys.readouterr().err
+
+
+def test_a_bundle_whose_config_names_another_action_space_is_refused(tiny_bundle, tmp_path, capsys):
+    """bundle.json naming P-9 over a P-14 policy: one line, exit 2, nothing written."""
+    import shutil
+
+    src = tmp_path / "b"
+    shutil.copytree(tiny_bundle[0], src)
+    meta = json.loads((src / "bundle.json").read_text())
+    meta["env"]["action_space"] = meta["action_space"] = "P-9"
+    (src / "bundle.json").write_text(json.dumps(meta))
+    before = {p.name: p.read_bytes() for p in src.iterdir() if p.is_file()}
+    with pytest.raises(bundle.BundleError, match="action space P-9"):
+        bundle.load(src)
+    assert cli.main(["deploy", "run", "--bundle", str(src), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "P-9" in err and "Traceback" not in err
+    assert {p.name: p.read_bytes() for p in src.iterdir() if p.is_file()} == before
+    assert not (tmp_path / "out").exists()
+
+
+def test_deploy_set_changes_the_world_not_the_policy(tiny_bundle):
+    """``deploy run --set``: the deployed cell's config changes (and the CPU wrapper's model with
+    it); the policy and the bundle's training config do not."""
+    b = tiny_bundle[1]
+    w = b.with_world({"scene.clearance": 0.0008, "start_range": [0.001, 0, 0.001, 0, 0.01, 0]})
+    assert w.world_config.scene.clearance == 0.0008 and w.world_config.start_range == (0.001, 0, 0.001, 0, 0.01, 0)
+    assert w.env_config == b.env_config and w.policy is b.policy
+    assert deploy.Deployer(w).env.config.scene.clearance == 0.0008
+    with pytest.raises(ValueError, match="unknown config field"):
+        b.with_world({"scene.clearence": 0.0008})

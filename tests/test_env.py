@@ -1,5 +1,7 @@
 """The env API: registry, config overrides, spaces, observation, reward terms, termination."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -95,21 +97,13 @@ def test_nan_ends_the_episode(env, jit_env):
     assert np.isfinite(np.asarray(out.obs)).all() and np.isfinite(float(out.reward))
 
 
-def test_start_pose_distribution():
-    e = envs.load("l_insertion")
-    keys = jax.random.split(jax.random.PRNGKey(3), 4)
-    s = jax.jit(jax.vmap(e.reset))(keys)
-    p = np.asarray(jax.vmap(lambda st: measure_state(e, st).p)(s))
-    dev = np.abs(p - np.asarray(e.config.start_pose))
-    assert (dev[:, [0, 2]] <= 0.010 + 1e-4).all() and (dev[:, 4] <= np.deg2rad(6) + 1e-3).all()
-    assert dev[:, [0, 2, 4]].std(axis=0).min() > 0  # really random
-
-
 def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
     """With a fixture belief error in the uncertainty every episode draws where the robot
     believes the fixture is: the start pose and the measurement are in that believed frame, the
-    part's true pose (what "seated" is judged on) in the real fixture's frame, offset by the draw."""
-    e = envs.load("l_insertion", config_overrides={"start_range": (0.0,) * 6, "ft_noise_std": (0.0, 0.0),
+    part's true pose (what "seated" is judged on) in the real fixture's frame, offset by the draw.
+    The start poses follow the paper's distribution (x, z within 10 mm, theta within 6 degrees
+    of the start pose, in the believed frame)."""
+    e = envs.load("l_insertion", config_overrides={"ft_noise_std": (0.0, 0.0),
                                                       "uncertainty.fixture_xy": (0.002, 0.002),
                                                       "uncertainty.fixture_yaw": 0.02})
     s = jax.jit(jax.vmap(e.reset))(jax.random.split(jax.random.PRNGKey(5), 4))
@@ -118,7 +112,9 @@ def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
     assert np.abs(fx[:, :2]).min() > 1e-5 and np.abs(fx - fx[0]).max() > 1e-4  # drawn per episode
     meas_p = np.asarray(jax.vmap(lambda st: measure_state(e, st).p)(s))
     true_p = np.asarray(jax.vmap(lambda st: e.true_pose(st.pipeline_state.data))(s))
-    np.testing.assert_allclose(meas_p, np.tile(e.config.start_pose, (4, 1)), atol=5e-5)  # in the believed frame
+    dev = np.abs(meas_p - np.asarray(e.config.start_pose))  # the start distribution, in the believed frame
+    assert (dev[:, [0, 2]] <= 0.010 + 1e-4).all() and (dev[:, 4] <= np.deg2rad(6) + 1e-3).all()
+    assert dev[:, [0, 2, 4]].std(axis=0).min() > 0  # really random
     # A believed frame at (dx, dy, yaw) in the true one: true = offset + Rz(yaw) @ believed.
     c, sn = np.cos(fx[:, 2]), np.sin(fx[:, 2])
     bx, by = meas_p[:, 0], meas_p[:, 1]
@@ -128,6 +124,19 @@ def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
     # The scripted oracle's frame maps are each other's inverse and match the env's.
     np.testing.assert_allclose(scripted.believed_to_true(meas_p, fx)[:, :3], true_p[:, :3], atol=5e-5)
     np.testing.assert_allclose(scripted.true_to_believed(scripted.believed_to_true(meas_p, fx), fx), meas_p, atol=1e-9)
+    # The reward's dense terms: on the true state by default (the part in the real fixture's
+    # frame, the wrench less the sensor's offset), on the measured one with true_state off.
+    ps = s.pipeline_state
+    ps = ps.replace(wrench=ps.wrench + jnp.array([1.0, -2.0, 3.0, 0.1, 0.0, -0.1]),
+                    calib=ps.calib.replace(bias=jnp.tile(jnp.array([0.5, 0.0, -1.0, 0.0, 0.02, 0.0]), (4, 1))))
+    p_rew, f_rew = jax.vmap(e.reward_inputs)(ps, jnp.asarray(meas_p))
+    np.testing.assert_allclose(p_rew, true_p, atol=1e-6)
+    np.testing.assert_allclose(f_rew, np.asarray(ps.wrench - ps.calib.bias), atol=1e-6)
+    measured = envs.load("l_insertion", config=dataclasses.replace(
+        e.config, reward=dataclasses.replace(e.config.reward, true_state=False)))
+    p_m, f_m = jax.vmap(measured.reward_inputs)(ps, jnp.asarray(meas_p))
+    np.testing.assert_array_equal(p_m, meas_p)
+    np.testing.assert_array_equal(f_m, np.asarray(ps.wrench))
     with pytest.raises(ValueError, match="half-widths"):
         envs.load("l_insertion", config_overrides={"uncertainty.fixture_xy": (-0.001, 0.0)})
 

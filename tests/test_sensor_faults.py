@@ -142,6 +142,7 @@ def test_injection_draws_each_fault():
     assert len(set(frozen)) == 1 and frozen[0] == pytest.approx(Q0[1] + 1e-2)  # joint 1 froze at tick 10
 
 
+@pytest.mark.slow  # CI time (about a minute of MJX compilation on 2 cores)
 def test_env_faults_end_in_defined_reactions():
     """In the MJX env, each injected fault ends in its reaction: a NaN reading stops, spikes are
     rejected (no fail-safe trip), short dropouts are held, long ones stop, a frozen encoder

@@ -57,6 +57,7 @@ def test_score_hand_worked():
     np.testing.assert_allclose(c, 0.84, rtol=1e-5)
 
 
+@pytest.mark.slow  # CI time (about a minute of MJX compilation on 2 cores)
 def test_hgcil_sets_subgoals_every_n_steps_and_reaches_the_goal(hgcil, demo_split):
     pol, _ = hgcil
     train, _ = demo_split

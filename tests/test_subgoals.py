@@ -40,6 +40,7 @@ def _check(policy, tol_depth=1e-3):
     assert (pos_err < cfg.goal_tol_pos).all() and (rot_err < cfg.goal_tol_rot).all(), (pos_err, rot_err)
 
 
+@pytest.mark.slow  # CI time (about a minute of MJX compilation on 2 cores)
 def test_shipped_skill_chain_is_feasible():
     b = bundle.load(paths.ASSETS_DIR / "bundles" / "hgcil_sac_p14")
     _check(b.skill)

@@ -119,7 +119,8 @@ def _both_paths(env, seed=0):
     return log["success"].any(axis=1), log["force_violation"].any(axis=1), log["peak_force"].max(axis=1), log
 
 
-@pytest.mark.parametrize("name", [pytest.param("condenser", marks=pytest.mark.slow), "hdmi"])  # CI time: one in CI
+@pytest.mark.parametrize("name", [pytest.param("condenser", marks=pytest.mark.slow),
+                                  pytest.param("hdmi", marks=pytest.mark.slow)])  # CI time
 def test_the_scripted_path_seats_and_the_straight_line_jams_in_mjx(name):
     env = envs.load(name, config_overrides={"ft_noise_std": (0.0, 0.0)})
     seated, tripped, peak, log = _both_paths(env)

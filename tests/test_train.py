@@ -402,6 +402,7 @@ def test_sweep_groups_seeds_and_resumes(tmp_path, full_run):
     np.testing.assert_allclose([float(r["eval_return"]) for r in vm], [r["eval_return"] for r in solo.history], rtol=1e-3)
 
 
+@pytest.mark.slow  # CI time (about a minute of MJX compilation on 2 cores)
 def test_sharded_over_four_fake_devices(full_run, tmp_path):
     """The env batch shards over 4 (fake CPU) devices and trains as on one device (this process)."""
     run_dir, _ = full_run

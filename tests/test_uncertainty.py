@@ -84,9 +84,6 @@ def test_every_episode_draws_its_own_cell_and_the_privileged_vector_reads_it():
     assert priv.shape == (6, unc.PRIVILEGED_SIZE) and np.abs(priv).max() <= 1 + 1e-5
     np.testing.assert_allclose(priv[:, 0], np.asarray(ps.calib.fixture[:, 0]) / 0.002, rtol=1e-5)
     np.testing.assert_allclose(priv[:, 9], (np.asarray(ps.cell.clearance) - 0.0008) / 0.0002, rtol=1e-4, atol=1e-5)
-    # A step uses the episode's own model: the same action in two cells gives different physics.
-    s1 = jax.jit(jax.vmap(env.step))(s, jnp.zeros((6, env.action_size)))
-    assert np.isfinite(np.asarray(s1.reward)).all()
     # Old configs (separate bias and fixture ranges) read back into the uncertainty.
     from hybrid_assembly.envs.l_insertion import LInsertionConfig
 

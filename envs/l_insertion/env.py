@@ -45,6 +45,7 @@ and resets a finished slot to a fresh start with fresh sensor noise, where Brax'
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -132,6 +133,8 @@ class LInsertionConfig:
         for f in ("start_pose", "start_range", "f_goal", "obs_vel_scale"):
             if len(getattr(self, f)) != 6:
                 raise ValueError(f"{f} must have 6 entries (x, y, z, phi, theta, psi)")
+            if not all(math.isfinite(float(v)) for v in getattr(self, f)):
+                raise ValueError(f"{f} must be finite, got {tuple(getattr(self, f))}")
 
     @classmethod
     def migrate_dict(cls, data: dict) -> dict:
@@ -400,6 +403,15 @@ class LInsertion(brax_base.Env):
         pos, mat = d.site_xpos[self._true_part_site], d.site_xmat[self._true_part_site]
         return jnp.concatenate([tmat.T @ (pos - tpos), spatial.mat_to_euler(tmat.T @ mat)])
 
+    def reward_inputs(self, ps: LInsertionState, measured_p) -> tuple[jnp.ndarray, jnp.ndarray]:
+        """``(pose, wrench)`` the reward's dense terms are taken on, after a step: with
+        ``reward.true_state`` the part's pose in the real fixture's frame and the step's mean
+        wrench less the sensor's offset after zeroing; otherwise the measured pose
+        (``measured_p``, the believed frame) and the measured wrench."""
+        if self._config.reward.true_state:
+            return self.true_pose(ps.data), ps.wrench - ps.calib.bias
+        return measured_p, ps.wrench
+
     def read_sensor(self, d) -> jnp.ndarray:
         """The raw F/T reading (force, torque; sensor frame, MuJoCo's convention: the force the
         wrist exerts on the tool) in a physics state's ``sensordata``."""
@@ -640,7 +652,8 @@ class LInsertion(brax_base.Env):
         nan = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
         force_violation = stopped & ~state.pipeline_state.tick.stopped
         success = (pos_err < cfg.goal_tol_pos) & (rot_err < cfg.goal_tol_rot) & ~stopped & ~nan & ~sensor_stop
-        terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, meas.p), f_goal - ps.wrench,
+        p_rew, f_rew = self.reward_inputs(ps, meas.p)
+        terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, p_rew), f_goal - f_rew,
                                     success, force_violation, ps.step, cfg.episode_length, action[:6])
         done = success | stopped | nan | sensor_stop | (ps.step >= cfg.episode_length)
         r = jnp.where(nan, 0.0, terms["total"])

@@ -30,6 +30,7 @@ from hybrid_assembly.imitation import guidance
 from hybrid_assembly.imitation import skill as skill_lib
 from hybrid_assembly.imitation.skill import SkillConfig, SkillPolicy
 from hybrid_assembly.learning.policy import Policy
+from hybrid_assembly.robot import action_spaces
 
 FORMAT = "hybrid-assembly-bundle"
 VERSION = 2
@@ -48,6 +49,18 @@ class Bundle:
     skill: SkillPolicy | None
     reference: jax.Array | None
     meta: dict = struct.field(pytree_node=False)
+    world_overrides: tuple = struct.field(pytree_node=False, default=())
+    """``(field, value)`` pairs applied to :attr:`world_config` (``deploy run --set``): the cell
+    deployed on differs from the trained one (another clearance, a wider start range)."""
+
+    def with_world(self, overrides: dict) -> "Bundle":
+        """This bundle deployed on a cell with env config ``overrides`` (dotted paths, as
+        ``--set``); the policy and its training config are unchanged. Raises ``ValueError`` for
+        an unknown field or a bad value."""
+        freeze = lambda v: tuple(map(freeze, v)) if isinstance(v, (list, tuple)) else v  # noqa: E731 (static: hashable)
+        b = self.replace(world_overrides=self.world_overrides + tuple((k, freeze(v)) for k, v in overrides.items()))
+        b.world_config  # noqa: B018  (validates the overrides now)
+        return b
 
     @property
     def env_config(self):
@@ -64,7 +77,8 @@ class Bundle:
 
         from hybrid_assembly.envs import uncertainty
 
-        return dataclasses.replace(self.env_config, uncertainty=uncertainty.NOMINAL)
+        cfg = dataclasses.replace(self.env_config, uncertainty=uncertainty.NOMINAL)
+        return configs.override(cfg, dict(self.world_overrides)) if self.world_overrides else cfg
 
     @property
     def framework(self) -> str:
@@ -173,9 +187,13 @@ def load(path: pathlib.Path) -> Bundle:
     policy = Policy.from_arrays(jax.tree.map(jnp.asarray, {k: tree[k] for k in ("actor", "obs_mean", "obs_std")}), pmeta)
     b = Bundle(policy=policy, skill=pol, reference=ref, meta=meta)
     try:
-        b.env_config  # noqa: B018  (validates the env config now, not at first use)
-    except (TypeError, ValueError) as e:
+        ecfg = b.env_config  # validates the env config now, not at first use
+        want_act = action_spaces.get_action_space(ecfg.action_space).size
+    except (TypeError, ValueError, KeyError) as e:
         raise BundleError(f"{path}: env config: {e}") from None
+    if want_act != int(meta["action_size"]):
+        raise BundleError(f"{path}: bundle.json's env config names action space {ecfg.action_space} ({want_act} "
+                          f"actions) but the policy outputs {meta['action_size']}; the bundle is inconsistent")
     return b
 
 

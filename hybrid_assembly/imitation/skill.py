@@ -81,7 +81,7 @@ class SkillConfig:
     (:func:`drop_dwells`) before relabeling. A dwelling sample's next pose is the pose itself,
     a fixed point that a policy imitating next poses can stall on; HGCIL's sub-goals lie W_m
     ahead and keep every sample. Off by default: on the shipped demos it lets BC seat 90 % of
-    Result 3's trials (collisions off) but GCBC none (README, Result 3)."""
+    Result 3's trials (collisions off) but GCBC none (docs/results.md, Result 3)."""
     dwell_tol: tuple[float, float] = (5e-5, 5e-4)
     """A sample dwells while it is within this distance (position [m], rotation [rad]) of the
     last kept one: half the demonstrations' mean step at 20 Hz."""

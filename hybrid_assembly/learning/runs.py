@@ -20,6 +20,7 @@ program continues).
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import csv
 import dataclasses
@@ -496,6 +497,10 @@ def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs
 _COMPILED: dict[int, tuple] = {}
 
 
+COMPILE_WORKERS = 2
+"""Programs of a run (epoch, evaluation) compiled at once, each in its own thread."""
+
+
 def compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log: Callable[[str], None] = lambda s: None):
     """``(run_epoch, run_eval)``: the trainer's epoch and evaluation as every run executes them
     (through the stored module, :mod:`programs`), compiled once per cached trainer. Code that
@@ -520,9 +525,15 @@ def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
             run_eval = trainer.evaluate.lower(ts).compile()
             log(f"  evaluation compiled in {time.perf_counter() - tc:.0f} s")
         else:
-            run_epoch = programs.timed_compile("epoch", trainer.epoch, (ts,), pkey, donate=True, log=log,
-                                               label="training epoch")
-            run_eval = programs.timed_compile("evaluate", trainer.evaluate, (ts,), pkey, log=log, label="evaluation")
+            # The two programs compile side by side: XLA's CPU compiler runs one module on one
+            # core and releases the GIL, so on a 2-core machine the wait is the longer of the two
+            # rather than their sum.
+            with concurrent.futures.ThreadPoolExecutor(max_workers=COMPILE_WORKERS) as pool:
+                f_epoch = pool.submit(programs.timed_compile, "epoch", trainer.epoch, (ts,), pkey, donate=True,
+                                      log=log, label="training epoch")
+                f_eval = pool.submit(programs.timed_compile, "evaluate", trainer.evaluate, (ts,), pkey, log=log,
+                                     label="evaluation")
+                run_epoch, run_eval = f_epoch.result(), f_eval.result()
         _COMPILED[key] = (trainer, run_epoch, run_eval)  # the trainer is kept so its id stays unique
     return _COMPILED[key][1:]
 
@@ -681,7 +692,8 @@ def _fmt_eta(seconds: float) -> str:
 def eval_summary(r: dict) -> str:
     """One seed's evaluation as ``0.62 [0.45-0.76], insert 8.1 ± 0.9 s, peak 14.2 ± 1.0 N``
     (95 % intervals: Wilson for success, normal for the means)."""
-    out = f"{r['eval_success']:.2f} [{r['eval_success_lo']:.2f}-{r['eval_success_hi']:.2f}]"
+    lo, hi = max(r["eval_success_lo"], 0.0), min(r["eval_success_hi"], 1.0)  # float32 rounding at 0 and n
+    out = f"{r['eval_success']:.2f} [{lo:.2f}-{hi:.2f}]"
     t, tci = r["eval_time_to_insert"], r["eval_time_to_insert_ci"]
     if not math.isnan(t):
         out += f", insert {t:.1f}" + ("" if math.isnan(tci) else f" ± {tci:.1f}") + " s"

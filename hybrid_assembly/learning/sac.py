@@ -96,7 +96,7 @@ class SACConfig:
     regulariser of the SAC authors' reference implementation (``policy_mean_reg_weight``).
     It keeps ``tanh(mean)``, the deterministic action, off the box's edges where it and the
     sampled actions the critic was trained on part ways; action 0 is the controller's base gains.
-    Measured on the L insertion (README, Force learning): 20 or more keeps the deterministic
+    Measured on the L insertion (docs/learning.md): 20 or more keeps the deterministic
     policy seating under HGCIL, but at the base gains, and it stops the vanilla framework from
     learning the stiffer gains it needs; so it is a fine-tuning anchor, off by default."""
 

@@ -77,7 +77,7 @@ class TrainConfig:
     """Demonstration folder (default: the task's shipped set, :func:`demos_folder`)."""
     sac: sac.SACConfig = sac.SACConfig(init_alpha=0.1, actor_init_scale=0.01, critic_layer_norm=True)
     """SAC hyperparameters. Ours differ from the SAC paper's defaults (``SACConfig()``) in three
-    places, each measured on the CPU (README, Force learning): the actor starts at action 0 (the
+    places, each measured on the CPU (docs/learning.md): the actor starts at action 0 (the
     controller's base gains, which seat L under HGCIL sub-goals without any learning) with
     std 1 before the tanh, the temperature starts at 0.1 (at 1 the entropy bonus outweighs the
     reward for the first ~10K updates), and the critics use LayerNorm (without it Q rose to

@@ -54,6 +54,13 @@ class RewardConfig:
     """Weight of a cost on the motion command, ``w_motion * mean |a_p|`` (action units, in [0, 1]),
     scaled with the dense terms: the authors' later UR3e reward charges the size of the
     agent's motion command (``cost_utils.actions``)."""
+    true_state: bool = True
+    """The dense terms from the simulator's true state: the pose error of the part itself in
+    the real fixture's frame and the wrench without the sensor's offset after zeroing (what
+    seating is judged on). ``False``: from what the robot measures (its believed fixture frame,
+    its biased sensor), as a reward computed on a real cell would be. On the nominal cell both
+    are the same; under a cell's uncertainty the measured terms pay for tracking a goal the
+    fixture is not at and for cancelling a force that is not there (docs/learning.md)."""
     alpha: float = 1e-4
     """The l12 norm's smoothing constant."""
     p_max: tuple[float, ...] = (0.03, 0.03, 0.03, 0.3, 0.3, 0.3)

@@ -52,11 +52,6 @@ def rotvec_from_mat(r):
     return axis * scale
 
 
-def pose_from_pos_mat(pos, mat):
-    """6-vector pose from a position and a rotation matrix."""
-    return jnp.concatenate([pos, mat_to_euler(mat)])
-
-
 def pose_error(p_target, p):
     """``p_e = p_target - p`` with angle differences wrapped to (-pi, pi]."""
     d = p_target - p
