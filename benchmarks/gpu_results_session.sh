@@ -18,13 +18,7 @@ RESULT="${RESULT:-result2}"; JOBS="${JOBS:-4}"; LIMIT="${LIMIT:-480}"
 LOG="$OUT/gpu_results_$RESULT.log"
 exec > >(tee -a "$LOG") 2>&1
 source benchmarks/gpu_setup.sh
-export XLA_PYTHON_CLIENT_PREALLOCATE=false
-export HYBRID_ASSEMBLY_CACHE_DIR="${HYBRID_ASSEMBLY_CACHE_DIR:-/tmp/xla-cache}"
-RUNS=/tmp/runs; mkdir -p "$RUNS"
-if [ -f "gpu_results/$RESULT.tar.gz" ]; then
-  tar xzf "gpu_results/$RESULT.tar.gz" -C "$RUNS" && stamp "unpacked $(ls "$RUNS/$RESULT" | wc -l) entries from earlier calls"
-fi
-CLI="python -m hybrid_assembly.cli"
+unpack "$RESULT"
 SPEC="experiments/${RESULT}_paper_gpu.json"
 stamp "== experiment $RESULT ($SPEC), $JOBS at a time, limit $LIMIT s"
 timeout "$LIMIT" $CLI experiment "$RESULT" --spec "$SPEC" --out "$RUNS/$RESULT" --jobs "$JOBS" ${ONLY:+--only $ONLY}

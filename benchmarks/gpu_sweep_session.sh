@@ -18,13 +18,7 @@ NAME="$(basename "$SPEC" .json)"
 LOG="$OUT/gpu_sweep_$NAME.log"
 exec > >(tee -a "$LOG") 2>&1
 source benchmarks/gpu_setup.sh
-export XLA_PYTHON_CLIENT_PREALLOCATE=false
-export HYBRID_ASSEMBLY_CACHE_DIR="${HYBRID_ASSEMBLY_CACHE_DIR:-/tmp/xla-cache}"
-RUNS=/tmp/runs; mkdir -p "$RUNS"
-if [ -f "gpu_results/$NAME.tar.gz" ]; then
-  tar xzf "gpu_results/$NAME.tar.gz" -C "$RUNS" && stamp "unpacked $(ls "$RUNS/$NAME" | wc -l) entries from earlier calls"
-fi
-CLI="python -m hybrid_assembly.cli"
+unpack "$NAME"
 stamp "== sweep $SPEC, $JOBS at a time, limit $LIMIT s"
 timeout "$LIMIT" $CLI sweep "$SPEC" --out "$RUNS/$NAME" --jobs "$JOBS" ${ONLY:+--only $ONLY}
 stamp "sweep exit $?"
