@@ -525,9 +525,9 @@ def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
             run_eval = trainer.evaluate.lower(ts).compile()
             log(f"  evaluation compiled in {time.perf_counter() - tc:.0f} s")
         else:
-            # The two programs compile side by side: XLA's CPU compiler runs one module on one
-            # core and releases the GIL, so on a 2-core machine the wait is the longer of the two
-            # rather than their sum.
+            # The two programs compile side by side (XLA releases the GIL while it compiles): on
+            # 2 CPU cores the tiny preset's pair took 128 s this way against 81 + 60 s one after
+            # the other (XLA already spreads some of one module's work over the cores).
             with concurrent.futures.ThreadPoolExecutor(max_workers=COMPILE_WORKERS) as pool:
                 f_epoch = pool.submit(programs.timed_compile, "epoch", trainer.epoch, (ts,), pkey, donate=True,
                                       log=log, label="training epoch")
