@@ -158,8 +158,8 @@ def write(out: pathlib.Path, rows: list[dict], cfg: train.TrainConfig) -> None:
 
 def format_success(r: dict, prefix: str = "") -> str:
     """``62 % [50-73]``: a success rate with its 95 % interval (Wilson), in percent."""
-    lo, hi = max(r[prefix + "success_lo"], 0.0), min(r[prefix + "success_hi"], 1.0)  # float32 rounding at 0 and n
-    return f"{r[prefix + 'success']:.0%} [{100 * lo:.0f}-{100 * hi:.0f}]"
+    return (f"{r[prefix + 'success']:.0%} [{100 * r[prefix + 'success_lo']:.0f}-"
+            f"{100 * r[prefix + 'success_hi']:.0f}]")
 
 
 def format_ci(r: dict, key: str, spec: str, prefix: str = "") -> str:

@@ -51,7 +51,7 @@ def run(cfg: train.TrainConfig, starts: int = 64, settings: dict | None = None, 
     res = {}
     for i, name in enumerate(settings):
         r = res[name] = {k: float(v[i]) for k, v in out.items()}
-        log(f"  {name:10s} seated {r['success']:.2f} [{max(r['success_lo'], 0):.2f}-{min(r['success_hi'], 1):.2f}]  "
+        log(f"  {name:10s} seated {r['success']:.2f} [{r['success_lo']:.2f}-{r['success_hi']:.2f}]  "
             f"tripped {r['force_violation']:.2f}  time {r['time_to_insert']:.1f} s  peak {r['peak_force']:.1f} N")
     return res
 

@@ -88,3 +88,18 @@ def test_literal_eq1_makes_hovering_optimal():
     for gamma in (None, 0.99):
         ret = _returns(literal, gamma)
         assert ret["hover"] > ret["seat_late"], ret
+
+
+def test_wilson_interval_known_values_and_bounds():
+    """The evaluation's 95 % success interval: Wilson's score interval (5 of 10: 0.237-0.763),
+    never outside [0, 1] at 0 and n successes, where the normal approximation collapses."""
+    import numpy as np
+
+    from hybrid_assembly.sim import rollout
+
+    lo, hi = rollout.wilson_interval(5, 10)
+    np.testing.assert_allclose([lo, hi], [0.2366, 0.7634], atol=1e-4)
+    for k, n in ((0, 2), (2, 2), (0, 64), (64, 64)):
+        lo, hi = (float(v) for v in rollout.wilson_interval(k, n))
+        assert 0.0 <= lo < hi <= 1.0
+    assert float(rollout.wilson_interval(0, 64)[0]) == 0.0 and float(rollout.wilson_interval(64, 64)[1]) == 1.0

@@ -692,8 +692,7 @@ def _fmt_eta(seconds: float) -> str:
 def eval_summary(r: dict) -> str:
     """One seed's evaluation as ``0.62 [0.45-0.76], insert 8.1 ± 0.9 s, peak 14.2 ± 1.0 N``
     (95 % intervals: Wilson for success, normal for the means)."""
-    lo, hi = max(r["eval_success_lo"], 0.0), min(r["eval_success_hi"], 1.0)  # float32 rounding at 0 and n
-    out = f"{r['eval_success']:.2f} [{lo:.2f}-{hi:.2f}]"
+    out = f"{r['eval_success']:.2f} [{r['eval_success_lo']:.2f}-{r['eval_success_hi']:.2f}]"
     t, tci = r["eval_time_to_insert"], r["eval_time_to_insert_ci"]
     if not math.isnan(t):
         out += f", insert {t:.1f}" + ("" if math.isnan(tci) else f" ± {tci:.1f}") + " s"

@@ -134,7 +134,8 @@ def wilson_interval(k, n, z: float = Z95):
     p = jnp.asarray(k, jnp.float32) / n
     centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
     half = z * jnp.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
-    return centre - half, centre + half
+    # Clipped: at k = 0 and k = n float32 rounding puts the bound a hair outside [0, 1].
+    return jnp.clip(centre - half, 0.0, 1.0), jnp.clip(centre + half, 0.0, 1.0)
 
 
 def _mean_ci(x, mask, z: float = Z95):
