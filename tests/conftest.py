@@ -49,3 +49,14 @@ def full_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("runs")
     res = runs.start(train.make_config("tiny"), d / "full", log=lambda s: None)
     return d, res
+
+
+def pytest_collection_modifyitems(config, items):
+    """With ``pytest -n 2`` (the default, pytest-xdist ``--dist loadgroup``) the tests that share
+    a session fixture run in one worker, so each fixture is built once: the tiny training run
+    (``full_run``, about 130 s of compiling) in one, the default env's programs in another."""
+    for item in items:
+        names = set(getattr(item, "fixturenames", ()))
+        group = "full_run" if "full_run" in names else "env" if names & {"env", "jit_env", "scripted_runs"} else None
+        if group:
+            item.add_marker(pytest.mark.xdist_group(group))

@@ -32,10 +32,11 @@ def test_parity_with_the_mjx_env(tiny_bundle, deployer):
     cfg = dataclasses.replace(b.world_config, ft_noise_std=(0.0, 0.0))
     genv = guidance.GuidedEnv(envs.load("l_insertion", config=cfg), b.framework, policy=b.skill,
                               subgoal_every=b.subgoal_every, lead=b.meta["lead"])
+    step = jax.jit(genv.step)
     s0 = jax.jit(genv.reset)(jax.random.PRNGKey(4))
     a0 = b.act(s0.obs)
-    s1 = jax.jit(genv.step)(s0, a0)
-    s2 = jax.jit(genv.step)(s1, b.act(s1.obs))
+    s1 = step(s0, a0)
+    s2 = step(s1, b.act(s1.obs))
     log = deployer.run_episode(np.asarray(s0.pipeline_state.data.qpos), max_steps=2)
     # Tolerances: MJX computes in float32, the wrapper's native MuJoCo kinematics in float64; the
     # skill network amplifies pose differences (its y/phi/psi inputs are scaled by 1/1e-3).

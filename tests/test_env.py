@@ -110,8 +110,8 @@ def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
     fx = np.asarray(s.pipeline_state.calib.fixture)
     assert np.all(np.abs(fx[:, :2]) <= 0.002) and np.all(np.abs(fx[:, 2]) <= 0.02)
     assert np.abs(fx[:, :2]).min() > 1e-5 and np.abs(fx - fx[0]).max() > 1e-4  # drawn per episode
-    meas_p = np.asarray(jax.vmap(lambda st: measure_state(e, st).p)(s))
-    true_p = np.asarray(jax.vmap(lambda st: e.true_pose(st.pipeline_state.data))(s))
+    meas_p = np.asarray(jax.jit(jax.vmap(lambda st: measure_state(e, st).p))(s))
+    true_p = np.asarray(jax.jit(jax.vmap(lambda st: e.true_pose(st.pipeline_state.data)))(s))
     dev = np.abs(meas_p - np.asarray(e.config.start_pose))  # the start distribution, in the believed frame
     assert (dev[:, [0, 2]] <= 0.010 + 1e-4).all() and (dev[:, 4] <= np.deg2rad(6) + 1e-3).all()
     assert dev[:, [0, 2, 4]].std(axis=0).min() > 0  # really random
@@ -129,12 +129,12 @@ def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
     ps = s.pipeline_state
     ps = ps.replace(wrench=ps.wrench + jnp.array([1.0, -2.0, 3.0, 0.1, 0.0, -0.1]),
                     calib=ps.calib.replace(bias=jnp.tile(jnp.array([0.5, 0.0, -1.0, 0.0, 0.02, 0.0]), (4, 1))))
-    p_rew, f_rew = jax.vmap(e.reward_inputs)(ps, jnp.asarray(meas_p))
+    p_rew, f_rew = jax.jit(jax.vmap(e.reward_inputs))(ps, jnp.asarray(meas_p))
     np.testing.assert_allclose(p_rew, true_p, atol=1e-6)
     np.testing.assert_allclose(f_rew, np.asarray(ps.wrench - ps.calib.bias), atol=1e-6)
     measured = envs.load("l_insertion", config=dataclasses.replace(
         e.config, reward=dataclasses.replace(e.config.reward, true_state=False)))
-    p_m, f_m = jax.vmap(measured.reward_inputs)(ps, jnp.asarray(meas_p))
+    p_m, f_m = jax.jit(jax.vmap(measured.reward_inputs))(ps, jnp.asarray(meas_p))
     np.testing.assert_array_equal(p_m, meas_p)
     np.testing.assert_array_equal(f_m, np.asarray(ps.wrench))
     with pytest.raises(ValueError, match="half-widths"):

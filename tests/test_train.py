@@ -70,8 +70,8 @@ def test_guided_env_targets(full_run):
     a = jnp.zeros(base.action_size)
     g = guidance.GuidedEnv(base, "hgcil", pol, subgoal_every=2)
     reset, step = jax.jit(g.reset), jax.jit(g.step)
-    meas_p = lambda s: base.measure(s.pipeline_state.data, base.read_sensor(s.pipeline_state.data),
-                                    s.pipeline_state.calib).p
+    meas_p = jax.jit(lambda s: base.measure(s.pipeline_state.data, base.read_sensor(s.pipeline_state.data),
+                                            s.pipeline_state.calib).p)
     s0 = reset(key)
     p0 = meas_p(s0)
     np.testing.assert_allclose(s0.pipeline_state.target, pol(p0, jnp.zeros(6)), atol=1e-6)
@@ -491,7 +491,7 @@ def test_training_and_evaluation_draw_a_cell_per_episode(full_run):
     lim = np.array([*cfg.env.uncertainty.fixture_xy, cfg.env.uncertainty.fixture_yaw])
     assert np.all(np.abs(fx) <= lim + 1e-7)
     assert len({tuple(np.round(f, 9)) for f in fx}) > cfg.num_envs  # new episodes, new draws
-    ev_state = jax.vmap(tr.env.reset)(train.eval_keys(cfg.seed, cfg.eval_envs))
+    ev_state = jax.jit(jax.vmap(tr.env.reset))(train.eval_keys(cfg.seed, cfg.eval_envs))
     ev_fx = np.asarray(ev_state.pipeline_state.calib.fixture)
     assert not any(np.allclose(e, f) for e in ev_fx for f in fx)
 
