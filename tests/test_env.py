@@ -202,3 +202,31 @@ def test_tick_profile_stand_ins_remove_only_their_part():
     with pytest.raises(ValueError, match="unknown part"):
         with tick_profile.without(env, "physics"):
             pass
+
+
+def test_the_terminal_rule_is_the_envs_and_only_the_time_limit_truncates():
+    """One rule for how an episode ends for good (seated, force stop, sensor stop, non-finite):
+    what training's discount reads and what the Brax wrappers' truncation complements."""
+    from types import SimpleNamespace
+
+    from hybrid_assembly.envs.l_insertion import env as env_lib
+
+    f = np.array
+    # seated, force stop, sensor stop, non-finite, and a time limit with nothing else
+    m = {"success": f([1.0, 0, 0, 0, 0]), "nan": f([0.0, 0, 0, 1, 0]), "sensor_stop": f([0.0, 0, 1, 0, 0])}
+    state = SimpleNamespace(metrics=m, pipeline_state=SimpleNamespace(tick=SimpleNamespace(stopped=f([0, 1, 0, 0, 0], bool))))
+    np.testing.assert_array_equal(np.asarray(env_lib.LInsertion.terminal(state)), [True, True, True, True, False])
+    # Without sensor faults there is no sensor_stop metric: the rule reads it as never.
+    del m["sensor_stop"]
+    np.testing.assert_array_equal(np.asarray(env_lib.LInsertion.terminal(state)), [True, True, False, True, False])
+    np.testing.assert_array_equal(np.asarray(env_lib.terminal_rule(f([0, 0]), f([0, 0]), f([0, 1]), f([0, 0]))), [0, 1])
+
+
+def test_seated_is_the_goal_tolerance_on_the_true_pose(env):
+    """``LInsertion.seated``: the success criterion the step and the deployed episode share."""
+    tol_p, tol_r = env.config.goal_tol_pos, env.config.goal_tol_rot
+    ok, pe, re = env.seated(jnp.zeros(6))
+    assert bool(ok) and float(pe) == 0.0 and float(re) == 0.0
+    assert bool(env.seated(jnp.array([0.9 * tol_p, 0, 0, 0, 0, 0]))[0])
+    assert not bool(env.seated(jnp.array([0, 0, 1.1 * tol_p, 0, 0, 0]))[0])
+    assert not bool(env.seated(jnp.array([0, 0, 0, 0, 1.1 * tol_r, 0]))[0])

@@ -625,6 +625,23 @@ class LInsertion(brax_base.Env):
         (d, tick_state, stats, fs), _ = jax.lax.scan(tick, (ps.data, ps.tick, _TickStats.zero(), fs0), keys)
         return d, tick_state, stats, fs
 
+    def seated(self, true_pose: jax.Array):
+        """``(seated, position error [m], rotation error [rad])`` of the part's true pose (task
+        frame) against the goal: the task's success criterion, within ``goal_tol_pos`` /
+        ``goal_tol_rot``. The env's step and the deployed episode both judge seating with it."""
+        goal_err = spatial.pose_error(jnp.zeros(6), jnp.asarray(true_pose))
+        pos_err, rot_err = jnp.linalg.norm(goal_err[:3]), jnp.linalg.norm(goal_err[3:])
+        return (pos_err < self._config.goal_tol_pos) & (rot_err < self._config.goal_tol_rot), pos_err, rot_err
+
+    @staticmethod
+    def terminal(state: brax_base.State) -> jax.Array:
+        """Whether each episode that ``state`` ends, ends in a terminal state (no bootstrap:
+        :func:`terminal_rule`); an end that is not terminal is the time limit, a truncation.
+        What training's discount and the Brax wrappers' ``truncation`` read."""
+        m = state.metrics
+        sensor_stop = m["sensor_stop"] > 0 if "sensor_stop" in m else jnp.zeros_like(m["success"], bool)
+        return terminal_rule(m["success"] > 0, state.pipeline_state.tick.stopped, sensor_stop, m["nan"] > 0)
+
     def step(self, state: brax_base.State, action: jax.Array, retarget: Retarget | None = None) -> brax_base.State:
         """One 20 Hz policy step: ``n_substeps`` controller ticks and physics steps.
 
@@ -646,16 +663,14 @@ class LInsertion(brax_base.Env):
         stopped = tick_state.stopped
         sensor_stop = jnp.zeros((), bool) if faults is None else faults.stopped
         meas = self.measure(d, self.read_sensor(d), ps.calib)
-        goal_err = spatial.pose_error(jnp.zeros(6), self.true_pose(d))
-        pos_err = jnp.linalg.norm(goal_err[:3])
-        rot_err = jnp.linalg.norm(goal_err[3:])
+        seated, pos_err, rot_err = self.seated(self.true_pose(d))
         nan = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
         force_violation = stopped & ~state.pipeline_state.tick.stopped
-        success = (pos_err < cfg.goal_tol_pos) & (rot_err < cfg.goal_tol_rot) & ~stopped & ~nan & ~sensor_stop
+        success = seated & ~stopped & ~nan & ~sensor_stop
         p_rew, f_rew = self.reward_inputs(ps, meas.p)
         terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, p_rew), f_goal - f_rew,
                                     success, force_violation, ps.step, cfg.episode_length, action[:6])
-        done = success | stopped | nan | sensor_stop | (ps.step >= cfg.episode_length)
+        done = terminal_rule(success, stopped, sensor_stop, nan) | (ps.step >= cfg.episode_length)
         r = jnp.where(nan, 0.0, terms["total"])
         metrics = {
             "r_pose": terms["r_pose"], "r_force": terms["r_force"], "r_gamma": terms["r_gamma"], "r_motion": terms["r_motion"],
@@ -699,6 +714,16 @@ def set_target(state: brax_base.State, target: jax.Array) -> brax_base.State:
     ps = state.pipeline_state
     target = jnp.broadcast_to(jnp.asarray(target, ps.target.dtype), ps.target.shape)
     return state.replace(pipeline_state=ps.replace(target=target))
+
+
+def terminal_rule(seated, force_stop, sensor_stop, nonfinite):
+    """The one rule for how an episode ends for good: seated, stopped by the force fail-safe,
+    stopped by the sensor checks, or a non-finite physics state. The step's ``done`` is this or
+    the time limit; only the time limit is a truncation (the value of what follows is
+    bootstrapped). :meth:`LInsertion.step`, training's discount and the Brax wrappers go through
+    it; the deployed episode stops on the same four (seating judged by :meth:`LInsertion.seated`)
+    and on its hardware's own limits."""
+    return seated | force_stop | sensor_stop | nonfinite
 
 
 def measure_state(env: LInsertion, state: brax_base.State) -> Measurement:

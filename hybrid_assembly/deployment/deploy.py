@@ -26,6 +26,7 @@ import abc
 import dataclasses
 import json
 import pathlib
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -485,37 +486,61 @@ FAILSAFE_BITS = {1: "IK step refused", 2: "joint speed limited", 4: "force fail-
 """What each bit of :attr:`EpisodeLog.failsafe` means."""
 
 
+@dataclasses.dataclass(frozen=True)
+class _Programs:
+    """A bundle's env (its deployed world) and the jitted pieces of a policy step that run on it."""
+
+    bundle: bundle_lib.Bundle  # kept so the id that keys the cache stays this bundle's
+    env: env_lib.LInsertion
+    policy_step: Callable
+    tick: Callable
+    seated: Callable
+
+
+_PROGRAMS: dict[int, _Programs] = {}
+
+
+def _programs(b: bundle_lib.Bundle) -> _Programs:
+    """Built once per bundle object: every Deployer of it (one per robot, per stress condition
+    of the same world, per session) shares the env and the traced, compiled functions."""
+    if id(b) in _PROGRAMS:
+        return _PROGRAMS[id(b)]
+    env = env_lib.LInsertion(b.world_config)
+    cfg, space = env.config, env.action_space
+    lead = float(b.meta.get("lead", 1.0))
+    fw, pol, ref, n = b.framework, b.skill, b.reference, b.subgoal_every
+
+    def policy_step(kin, raw, calib, target, last_action, step, wrench):
+        meas = env.measure(kin, raw, calib)
+        target = guidance.next_target(fw, pol, ref, n, lead, step, meas.p, target)
+        obs = env.observe(target, meas.p, wrench, meas.p_dot, step, last_action)
+        action = b.act(obs)  # tanh: already in [-1, 1]
+        gains = action_spaces.action_to_gains(space, cfg.gains, action)
+        return obs, action, gains, target, meas
+
+    def tick(kin, raw, tick_state, gains, target, calib):
+        return env.control_tick(kin, raw, tick_state, gains, target, calib)
+
+    _PROGRAMS[id(b)] = _Programs(b, env, jax.jit(policy_step), jax.jit(tick), jax.jit(env.seated))
+    return _PROGRAMS[id(b)]
+
+
 class Deployer:
     """Runs a bundle on a :class:`Robot` at 500 Hz control / 20 Hz policy (see module doc)."""
 
     def __init__(self, b: bundle_lib.Bundle, robot: Robot | None = None, config: DeployConfig = DeployConfig()):
         check_bundle(b, config)
         self.bundle, self.config = b, config
-        self.env = env_lib.LInsertion(b.world_config)
+        prog = _programs(b)
+        self.env = prog.env
         m = self.env.mj_model
         self.robot = robot if robot is not None else MuJoCoRobot(m)
         self._kin = mujoco.MjData(m)
         self._fk_now = mujoco.MjData(m)
         self._flange = m.site("flange").id
         self._space = self.env.action_space
-        lead = float(b.meta.get("lead", 1.0))
-        fw, pol, ref, n = b.framework, b.skill, b.reference, b.subgoal_every
-        env = self.env
-        cfg = env.config
-
-        def policy_step(kin, raw, calib, target, last_action, step, wrench):
-            meas = env.measure(kin, raw, calib)
-            target = guidance.next_target(fw, pol, ref, n, lead, step, meas.p, target)
-            obs = env.observe(target, meas.p, wrench, meas.p_dot, step, last_action)
-            action = b.act(obs)  # tanh: already in [-1, 1]
-            gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
-            return obs, action, gains, target, meas
-
-        def tick(kin, raw, tick_state, gains, target, calib):
-            return env.control_tick(kin, raw, tick_state, gains, target, calib)
-
-        self._policy_step = jax.jit(policy_step)
-        self._tick = jax.jit(tick)
+        self._policy_step, self._tick, self._seated = prog.policy_step, prog.tick, prog.seated
+        cfg = self.env.config
         self.guard = SensorGuard(config.sensors if config.sensors is not None else cfg.sensor_guard)
         self._fixture_body = m.body("fixture").id
         self.fixture = config.fixture  # None: the model's fixture pose, as in training
@@ -704,8 +729,7 @@ class _Episode:
                 break
             tp = dep.true_pose()
             pose_now = tp if tp is not None else np.asarray(dep.env.measure(kin, raw, calib).p)
-            e = np.asarray(env_lib.spatial.pose_error(jnp.zeros(6), jnp.asarray(pose_now)))
-            if np.linalg.norm(e[:3]) < cfg.goal_tol_pos and np.linalg.norm(e[3:]) < cfg.goal_tol_rot:
+            if bool(dep._seated(jnp.asarray(pose_now, jnp.float32))[0]):  # the env's own criterion
                 outcome, self.success_step = "seated", step + 1
                 break
         return self.log(outcome, fault)

@@ -10,8 +10,8 @@ Two things differ from ``brax.envs.wrappers.training.wrap``:
 * **Timeouts are truncations.** The env ends an episode at its own ``episode_length`` (its
   ``done`` covers success, the fail-safe and the time limit alike), so Brax's EpisodeWrapper
   would report ``truncation = 0`` for a timeout and Brax's SAC would treat it as a terminal
-  state. Here ``truncation`` is 1 for every episode end that is not terminal: not seated, not
-  stopped by the fail-safe, not a NaN state.
+  state. Here ``truncation`` is 1 for every episode end that is not terminal (the env's one
+  rule: not seated, not stopped by the force fail-safe or the sensor checks, not a NaN state).
 * **Every reset is fresh.** Brax's AutoResetWrapper restores the first state of each env slot,
   so a slot replays the same start pose and sensor-noise key forever. Here a done slot is reset
   with a new key (split from the slot's own key chain): a new start pose from the paper's
@@ -27,21 +27,16 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers import training as brax_wrappers
 
+from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly.sim import rollout
 
-TERMINAL_METRICS = ("success", "force_violation", "nan")
-"""Metrics whose being set makes an episode end terminal (no bootstrap)."""
-
-
 class TruncationWrapper(Wrapper):
-    """``info['truncation']``: the episode ended for any reason but a terminal one."""
+    """``info['truncation']``: the episode ended for any reason but a terminal one (the env's
+    own rule, :func:`hybrid_assembly.envs.l_insertion.env.terminal_rule`)."""
 
     def step(self, state: State, action: jax.Array) -> State:
         state = self.env.step(state, action)
-        terminal = jnp.zeros_like(state.done, dtype=bool)
-        for k in TERMINAL_METRICS:
-            if k in state.metrics:
-                terminal = terminal | (state.metrics[k] > 0)
+        terminal = env_lib.LInsertion.terminal(state)
         state.info["truncation"] = jnp.where((state.done > 0) & ~terminal, 1.0, 0.0).astype(state.done.dtype)
         return state
 

@@ -377,7 +377,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         action, noise = behaviour_actions(cfg, policy_of(cfg, ts), obs, (k_act, k_rand), ts.env_steps, ts.noise)
         nxt = v_step(ts.env_state, action)
         m = nxt.metrics
-        terminal = (m["success"] > 0) | nxt.pipeline_state.tick.stopped | (m["nan"] > 0)
+        terminal = env_lib.LInsertion.terminal(nxt)  # elementwise: a batch's state works as one
         priv = jax.vmap(base.privileged)(ts.env_state.pipeline_state) if cfg.privileged_critic else None
         tr = Transition(obs=obs, action=action, reward=nxt.reward, discount=1.0 - terminal.astype(jnp.float32),
                         next_obs=nxt.obs, last=nxt.done, priv=priv)

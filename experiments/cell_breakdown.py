@@ -1,0 +1,222 @@
+"""Which part of a cell's uncertainty defeats a policy-free controller: success by factor.
+
+Before tuning a learner on the robust distribution, find out what the distribution asks for.
+This rolls a constant action (default: the base gains, action 0, under the trainer's
+trajectory framework) out on ``--starts`` held-out episodes of the distribution, each its own
+start and cell, reads every episode's draw back from its final state (fixture belief error
+x, y, yaw; F/T offset per axis; clearance; friction; grasp offset and tilt; servo stiffness)
+and reports, for each factor, the success rate in the low / middle / high third of its range
+(with 95 % Wilson intervals), so a factor that decides seating shows as a slope.
+
+    python -m hybrid_assembly.experiments.cell_breakdown --starts 128 [--skill DIR] [--action NAME]
+    python -m hybrid_assembly.experiments.cell_breakdown --starts 128 --run RUN_DIR [--epoch N]   (a learner)
+
+Prints the table, writes ``cell_breakdown.json`` (every episode's factors and outcome),
+``cell_breakdown.md`` and ``cell_breakdown.png`` (success per third, one panel per factor)
+to ``--out``. Measured results: ``docs/uncertainty.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hybrid_assembly import configs
+from hybrid_assembly.experiments import baselines
+from hybrid_assembly.learning import train
+from hybrid_assembly.robot import action_spaces
+from hybrid_assembly.sim import rollout
+
+
+def factors(final_state) -> dict[str, np.ndarray]:
+    """Every episode's draw (leading axis: the batch) by factor name, in readable units."""
+    ps = final_state.pipeline_state
+    fx, bias, cell = np.asarray(ps.calib.fixture), np.asarray(ps.calib.bias), ps.cell
+    out = {"fixture x [mm]": fx[:, 0] * 1e3, "fixture y [mm]": fx[:, 1] * 1e3, "fixture yaw [mrad]": fx[:, 2] * 1e3}
+    for i, ax in enumerate("xyz"):
+        out[f"F/T offset f{ax} [N]"] = bias[:, i]
+    for i, ax in enumerate("xyz"):
+        out[f"F/T offset t{ax} [N m]"] = bias[:, 3 + i]
+    gp = np.asarray(cell.grasp_pos) * 1e3
+    out.update({"clearance [mm]": np.asarray(cell.clearance) * 1e3, "friction": np.asarray(cell.friction),
+                "grasp x [mm]": gp[:, 0], "grasp y [mm]": gp[:, 1], "grasp z [mm]": gp[:, 2],
+                "grasp tilt [deg]": np.degrees(np.asarray(cell.grasp_tilt)),
+                "servo stiffness x": np.asarray(cell.servo_gain)})
+    return {k: np.broadcast_to(v, fx[:, 0].shape) for k, v in out.items()}
+
+
+def by_thirds(values: np.ndarray, success: np.ndarray) -> list[dict] | None:
+    """Success in the low / middle / high third of ``values``' observed range (None if it does
+    not vary)."""
+    lo, hi = float(np.min(values)), float(np.max(values))
+    if hi - lo < 1e-9:
+        return None
+    edges = np.linspace(lo, hi, 4)
+    rows = []
+    for i in range(3):
+        m = (values >= edges[i]) & ((values < edges[i + 1]) if i < 2 else (values <= edges[i + 1]))
+        k, n = int(np.sum(success[m])), int(np.sum(m))
+        ci = rollout.wilson_interval(k, n)
+        rows.append({"from": float(edges[i]), "to": float(edges[i + 1]), "n": n, "success": k / max(n, 1),
+                     "lo": float(ci[0]), "hi": float(ci[1])})
+    return rows
+
+
+def run(cfg: train.TrainConfig, starts: int = 128, action: str = "neutral a = 0 (s 0.5, K_p^p 10)",
+        out: pathlib.Path | None = None, policy=None, label: str | None = None, twist=None, twist_from: int = 0,
+        log=print) -> dict:
+    """Roll ``action`` (a name of :data:`baselines.ACTIONS`) or ``policy`` (a
+    :class:`~hybrid_assembly.learning.policy.Policy`, deterministic) out on ``starts`` held-out
+    episodes (the trainer's evaluation episodes for ``cfg.seed``); returns ``{"episodes": ...,
+    "factors": {name: thirds}, "summary": ...}``. A skill trained here is kept in ``out/skill``
+    (and reused from there)."""
+    if policy is None and action not in baselines.ACTIONS:
+        raise ValueError(f"unknown action {action!r}; choose one of {sorted(baselines.ACTIONS)}")
+    pol, ref = train.trajectory_level(cfg, out, log=log)
+    genv = train.build_env(cfg, pol, ref)
+    space = action_spaces.get_action_space(cfg.env.action_space)
+    a = a0 = baselines.constant_action(space, *baselines.ACTIONS[action]) if policy is None else None
+    if twist is not None and a is not None:  # a steady extra twist a_p (in [-1, 1] per axis) on top
+        a = a.at[:6].set(jnp.asarray(twist, jnp.float32))
+    keys = train.eval_keys(cfg.seed, starts)
+    v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
+    def act(s):
+        if policy is not None:
+            return policy.act(s.obs)
+        # The twist from policy step ``twist_from`` on (an open-loop, blind rule: no reading used).
+        late = (s.pipeline_state.step >= twist_from)[:, None]
+        return jnp.where(late, a, a0)
+
+
+    def go(keys):
+        stats = rollout.run_episodes(v_step, act, v_reset(keys), cfg.env.episode_length)
+        # Where each episode ended: the part's true pose in the real fixture's frame.
+        return stats, jax.vmap(genv.unwrapped.true_pose)(stats.final_state.pipeline_state.data)
+
+    name = label or (action if twist is None else
+                     f"{action} + a_p {list(twist)}" + (f" from step {twist_from}" if twist_from else ""))
+    t0 = time.perf_counter()
+    stats, end_pose = jax.device_get(jax.jit(go)(keys))
+    log(f"{starts} episodes of {name!r} in {time.perf_counter() - t0:.0f} s")
+    success = np.asarray(stats.success)
+    f = factors(stats.final_state)
+    summary = {k: float(v) for k, v in jax.device_get(rollout.summarize(stats, genv.dt)).items()}
+    table = {n: by_thirds(v, success) for n, v in f.items()}
+    episodes = [{"success": bool(success[i]), "force_stop": bool(stats.force_violation[i]),
+                 "steps": int(stats.steps[i]), "end_x_mm": float(end_pose[i, 0] * 1e3),
+                 "end_z_mm": float(end_pose[i, 2] * 1e3), "end_theta_mrad": float(end_pose[i, 4] * 1e3),
+                 **{k: float(v[i]) for k, v in f.items()}} for i in range(starts)]
+    return {"action": name, "starts": starts, "summary": summary, "factors": {k: v for k, v in table.items() if v},
+            "episodes": episodes}
+
+
+def format_table(res: dict) -> str:
+    s = res["summary"]
+    lines = [f"{res['action']} on {res['starts']} held-out episodes: seated {s['success']:.2f} "
+             f"[{s['success_lo']:.2f}-{s['success_hi']:.2f}], force stops {s['force_violation']:.2f}", "",
+             "| factor | low third | middle third | high third | spread |", "|---|---|---|---|---|"]
+    rows = sorted(res["factors"].items(), key=lambda kv: -(max(r["success"] for r in kv[1]) - min(r["success"] for r in kv[1])))
+    for name, thirds in rows:
+        cells = [f"{r['success']:.2f} [{r['lo']:.2f}-{r['hi']:.2f}] ({r['from']:+.2f}..{r['to']:+.2f}, n {r['n']})"
+                 for r in thirds]
+        spread = max(r["success"] for r in thirds) - min(r["success"] for r in thirds)
+        lines.append(f"| {name} | {' | '.join(cells)} | {spread:.2f} |")
+    failed = [e for e in res["episodes"] if not e["success"] and "end_x_mm" in e]
+    if failed:
+        med = {k: float(np.median([e[k] for e in failed])) for k in ("end_x_mm", "end_z_mm", "end_theta_mrad")}
+        lines += ["", f"{len(failed)} unseated episodes end (median, true fixture frame, goal at 0) at x "
+                  f"{med['end_x_mm']:+.2f} mm, z {med['end_z_mm']:+.2f} mm, theta {med['end_theta_mrad']:+.1f} mrad"]
+    return "\n".join(lines)
+
+
+def plot(path: pathlib.Path, res: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    items = list(res["factors"].items())
+    cols = 4
+    fig, axes = plt.subplots(-(-len(items) // cols), cols, figsize=(3.2 * cols, 2.4 * -(-len(items) // cols)),
+                             squeeze=False, sharey=True)
+    for ax, (name, thirds) in zip(axes.flat, items):
+        x = [(r["from"] + r["to"]) / 2 for r in thirds]
+        y = np.array([r["success"] for r in thirds])
+        err = np.array([[r["success"] - r["lo"] for r in thirds], [r["hi"] - r["success"] for r in thirds]])
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3)
+        ax.set_title(name, fontsize=9)
+        ax.set_ylim(-0.05, 1.05)
+    for ax in list(axes.flat)[len(items):]:
+        ax.axis("off")
+    fig.suptitle(f"{res['action']}: seated by thirds of each factor ({res['starts']} episodes, 95 % intervals)",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--starts", type=int, default=128)
+    p.add_argument("--skill", default=None, help="a trained skill folder (default: train one)")
+    p.add_argument("--action", default="neutral a = 0 (s 0.5, K_p^p 10)", choices=sorted(baselines.ACTIONS))
+    p.add_argument("--framework", default=None, choices=baselines.FRAMEWORKS)
+    p.add_argument("--twist", default=None,
+                   help="a steady extra twist on the constant action: six numbers in [-1, 1], comma-separated "
+                        "(a_p, scaled by the action space's pose_scale: 1 = 10 mm/s or 0.1 rad/s)")
+    p.add_argument("--twist-from", type=int, default=0, help="apply --twist from this policy step on (default 0)")
+    p.add_argument("--run", type=pathlib.Path, default=None,
+                   help="a training run: each seed's policy of --epoch instead of a constant action")
+    p.add_argument("--epoch", type=int, default=None, help="with --run: an evaluated epoch (default: the last)")
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/cell_breakdown"))
+    a = p.parse_args(argv)
+    if a.starts < 3:
+        p.error("--starts must be >= 3 (one per third)")
+    twist = None
+    if a.twist is not None:
+        try:
+            twist = [float(v) for v in a.twist.split(",")]
+        except ValueError:
+            p.error(f"--twist takes six numbers, got {a.twist!r}")
+        if len(twist) != 6 or max(abs(v) for v in twist) > 1:
+            p.error(f"--twist takes six numbers in [-1, 1], got {a.twist!r}")
+    a.out.mkdir(parents=True, exist_ok=True)
+    results = []
+    if a.run is not None:
+        from hybrid_assembly.learning import runs
+
+        try:
+            cfg, _ = runs.read_config(a.run)
+            epoch = a.epoch if a.epoch is not None else max(runs.snapshot_epochs(a.run) or [None])
+            epoch, policies, _ = runs.load_policies(a.run, epoch)
+        except (runs.RunError, ValueError) as e:
+            p.error(str(e))
+        # The run's own skill and the trainer's held-out episodes of its first seed.
+        cfg = configs.override(cfg, {"skill_path": str(a.run / "skill")}) if (a.run / "skill").is_dir() else cfg
+        for i in range(cfg.num_seeds):
+            pol = jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), policies)
+            results.append(run(cfg, a.starts, out=None, policy=pol, label=f"{a.run.name} seed {cfg.seed + i} epoch {epoch}"))
+    else:
+        over = {"skill_path": a.skill} if a.skill else {}
+        if a.framework:
+            over["framework"] = a.framework
+        results.append(run(train.make_config("cpu", over, uncertainty="robust"), a.starts, a.action, out=a.out,
+                           twist=twist, twist_from=a.twist_from))
+    tables = "\n\n".join(format_table(r) for r in results)
+    print(tables)
+    (a.out / "cell_breakdown.json").write_text(json.dumps(results if len(results) > 1 else results[0], indent=1))
+    (a.out / "cell_breakdown.md").write_text(tables + "\n")
+    for i, r in enumerate(results):
+        plot(a.out / ("cell_breakdown.png" if len(results) == 1 else f"cell_breakdown_{i}.png"), r)
+    print(f"wrote {a.out}/cell_breakdown.{{json,md,png}}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,46 @@
+"""The per-factor breakdown of a rollout's success (experiments/cell_breakdown.py), on
+synthetic episodes: no env is compiled here."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from hybrid_assembly.experiments import cell_breakdown as cb
+
+
+def _final_state(n, rng):
+    calib = SimpleNamespace(fixture=rng.uniform(-1, 1, (n, 3)) * [0.002, 0.00015, 0.004],
+                            bias=rng.uniform(-1, 1, (n, 6)) * [2, 2, 2, 0.1, 0.1, 0.1])
+    cell = SimpleNamespace(clearance=np.full(n, 0.0009), friction=rng.uniform(0.2, 0.6, n),
+                           grasp_pos=np.zeros((n, 3)), grasp_tilt=np.zeros(n), servo_gain=np.ones(n))
+    return SimpleNamespace(pipeline_state=SimpleNamespace(calib=calib, cell=cell))
+
+
+def test_factors_are_read_in_readable_units():
+    rng = np.random.default_rng(0)
+    st = _final_state(10, rng)
+    f = cb.factors(st)
+    np.testing.assert_allclose(f["fixture x [mm]"], st.pipeline_state.calib.fixture[:, 0] * 1e3)
+    np.testing.assert_allclose(f["F/T offset fz [N]"], st.pipeline_state.calib.bias[:, 2])
+    np.testing.assert_allclose(f["clearance [mm]"], 0.9)
+    assert all(v.shape == (10,) for v in f.values())
+
+
+def test_thirds_show_the_factor_that_decides_and_skip_the_constant_ones():
+    rng = np.random.default_rng(1)
+    n = 300
+    st = _final_state(n, rng)
+    f = cb.factors(st)
+    success = f["fixture x [mm]"] > -0.66  # seats unless the fixture is believed 0.66 mm or more in -x
+    thirds = cb.by_thirds(f["fixture x [mm]"], success)
+    assert [r["success"] for r in thirds][0] < 0.05 and thirds[1]["success"] > 0.9 and thirds[2]["success"] == 1.0
+    assert sum(r["n"] for r in thirds) == n
+    assert all(r["lo"] <= r["success"] <= r["hi"] for r in thirds)
+    assert cb.by_thirds(f["clearance [mm]"], success) is None  # does not vary: no row
+    res = {"action": "base gains", "starts": n, "episodes": [],
+           "summary": {"success": float(success.mean()), "success_lo": 0.0, "success_hi": 1.0, "force_violation": 0.0},
+           "factors": {k: t for k, v in f.items() if (t := cb.by_thirds(v, success))}}
+    table = cb.format_table(res)
+    rows = [line for line in table.splitlines() if line.startswith("| ") and "factor" not in line]
+    assert rows[0].startswith("| fixture x [mm] |")  # the largest spread first
+    assert "clearance" not in table
