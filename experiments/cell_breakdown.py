@@ -69,13 +69,15 @@ def by_thirds(values: np.ndarray, success: np.ndarray) -> list[dict] | None:
 
 
 def run(cfg: train.TrainConfig, starts: int = 128, action: str = "neutral a = 0 (s 0.5, K_p^p 10)",
-        out: pathlib.Path | None = None, policy=None, label: str | None = None, twist=None, twist_from: int = 0,
-        log=print) -> dict:
-    """Roll ``action`` (a name of :data:`baselines.ACTIONS`) or ``policy`` (a
-    :class:`~hybrid_assembly.learning.policy.Policy`, deterministic) out on ``starts`` held-out
-    episodes (the trainer's evaluation episodes for ``cfg.seed``); returns ``{"episodes": ...,
-    "factors": {name: thirds}, "summary": ...}``. A skill trained here is kept in ``out/skill``
-    (and reused from there)."""
+        out: pathlib.Path | None = None, policies=None, labels=None, twist=None, twist_from: int = 0,
+        log=print) -> list[dict]:
+    """Roll ``action`` (a name of :data:`baselines.ACTIONS`) or each of ``policies``
+    (:class:`~hybrid_assembly.learning.policy.Policy` objects, deterministic; one compiled
+    program for all, the policy is its argument) out on ``starts`` held-out episodes (the
+    trainer's evaluation episodes for ``cfg.seed``); returns one ``{"episodes": ..., "factors":
+    {name: thirds}, "summary": ...}`` per policy (one for the action). A skill trained here is
+    kept in ``out/skill`` (and reused from there)."""
+    policy = None if not policies else policies[0]
     if policy is None and action not in baselines.ACTIONS:
         raise ValueError(f"unknown action {action!r}; choose one of {sorted(baselines.ACTIONS)}")
     pol, ref = train.trajectory_level(cfg, out, log=log)
@@ -86,34 +88,38 @@ def run(cfg: train.TrainConfig, starts: int = 128, action: str = "neutral a = 0 
         a = a.at[:6].set(jnp.asarray(twist, jnp.float32))
     keys = train.eval_keys(cfg.seed, starts)
     v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
-    def act(s):
-        if policy is not None:
-            return policy.act(s.obs)
-        # The twist from policy step ``twist_from`` on (an open-loop, blind rule: no reading used).
-        late = (s.pipeline_state.step >= twist_from)[:, None]
-        return jnp.where(late, a, a0)
 
+    def go(keys, pol):  # the policy is an argument: the seeds of a run share one compiled program
+        def act(s):
+            if pol is not None:
+                return pol.act(s.obs)
+            # The twist from policy step ``twist_from`` on (an open-loop, blind rule: no reading used).
+            late = (s.pipeline_state.step >= twist_from)[:, None]
+            return jnp.where(late, a, a0)
 
-    def go(keys):
         stats = rollout.run_episodes(v_step, act, v_reset(keys), cfg.env.episode_length)
         # Where each episode ended: the part's true pose in the real fixture's frame.
         return stats, jax.vmap(genv.unwrapped.true_pose)(stats.final_state.pipeline_state.data)
 
-    name = label or (action if twist is None else
-                     f"{action} + a_p {list(twist)}" + (f" from step {twist_from}" if twist_from else ""))
-    t0 = time.perf_counter()
-    stats, end_pose = jax.device_get(jax.jit(go)(keys))
-    log(f"{starts} episodes of {name!r} in {time.perf_counter() - t0:.0f} s")
-    success = np.asarray(stats.success)
-    f = factors(stats.final_state)
-    summary = {k: float(v) for k, v in jax.device_get(rollout.summarize(stats, genv.dt)).items()}
-    table = {n: by_thirds(v, success) for n, v in f.items()}
-    episodes = [{"success": bool(success[i]), "force_stop": bool(stats.force_violation[i]),
-                 "steps": int(stats.steps[i]), "end_x_mm": float(end_pose[i, 0] * 1e3),
-                 "end_z_mm": float(end_pose[i, 2] * 1e3), "end_theta_mrad": float(end_pose[i, 4] * 1e3),
-                 **{k: float(v[i]) for k, v in f.items()}} for i in range(starts)]
-    return {"action": name, "starts": starts, "summary": summary, "factors": {k: v for k, v in table.items() if v},
-            "episodes": episodes}
+    jitted = jax.jit(go)
+    results = []
+    for k, pol_k in enumerate(policies or [None]):
+        name = (labels[k] if labels else None) or (action if twist is None else f"{action} + a_p {list(twist)}"
+                                                    + (f" from step {twist_from}" if twist_from else ""))
+        t0 = time.perf_counter()
+        stats, end_pose = jax.device_get(jitted(keys, pol_k))
+        log(f"{starts} episodes of {name!r} in {time.perf_counter() - t0:.0f} s")
+        success = np.asarray(stats.success)
+        f = factors(stats.final_state)
+        summary = {k2: float(v) for k2, v in jax.device_get(rollout.summarize(stats, genv.dt)).items()}
+        table = {n: by_thirds(v, success) for n, v in f.items()}
+        episodes = [{"success": bool(success[i]), "force_stop": bool(stats.force_violation[i]),
+                     "steps": int(stats.steps[i]), "end_x_mm": float(end_pose[i, 0] * 1e3),
+                     "end_z_mm": float(end_pose[i, 2] * 1e3), "end_theta_mrad": float(end_pose[i, 4] * 1e3),
+                     **{k2: float(v[i]) for k2, v in f.items()}} for i in range(starts)]
+        results.append({"action": name, "starts": starts, "summary": summary,
+                        "factors": {k2: v for k2, v in table.items() if v}, "episodes": episodes})
+    return results
 
 
 def format_table(res: dict) -> str:
@@ -187,7 +193,6 @@ def main(argv=None) -> int:
         if len(twist) != 6 or max(abs(v) for v in twist) > 1:
             p.error(f"--twist takes six numbers in [-1, 1], got {a.twist!r}")
     a.out.mkdir(parents=True, exist_ok=True)
-    results = []
     if a.run is not None:
         from hybrid_assembly.learning import runs
 
@@ -199,15 +204,15 @@ def main(argv=None) -> int:
             p.error(str(e))
         # The run's own skill and the trainer's held-out episodes of its first seed.
         cfg = configs.override(cfg, {"skill_path": str(a.run / "skill")}) if (a.run / "skill").is_dir() else cfg
-        for i in range(cfg.num_seeds):
-            pol = jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), policies)
-            results.append(run(cfg, a.starts, out=None, policy=pol, label=f"{a.run.name} seed {cfg.seed + i} epoch {epoch}"))
+        seeds = [jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), policies) for i in range(cfg.num_seeds)]
+        results = run(cfg, a.starts, out=None, policies=seeds,
+                      labels=[f"{a.run.name} seed {cfg.seed + i} epoch {epoch}" for i in range(cfg.num_seeds)])
     else:
         over = {"skill_path": a.skill} if a.skill else {}
         if a.framework:
             over["framework"] = a.framework
-        results.append(run(train.make_config("cpu", over, uncertainty="robust"), a.starts, a.action, out=a.out,
-                           twist=twist, twist_from=a.twist_from))
+        results = run(train.make_config("cpu", over, uncertainty="robust"), a.starts, a.action, out=a.out,
+                      twist=twist, twist_from=a.twist_from)
     tables = "\n\n".join(format_table(r) for r in results)
     print(tables)
     (a.out / "cell_breakdown.json").write_text(json.dumps(results if len(results) > 1 else results[0], indent=1))
