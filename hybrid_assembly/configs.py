@@ -140,22 +140,42 @@ def resolve_path(cfg: Any, key: str) -> str:
     return matches[0]
 
 
+class _Leaf(typing.NamedTuple):
+    key: str  # the dotted path as given (for messages)
+    value: Any
+
+
 def override(cfg: Any, overrides: dict[str, Any] | None) -> Any:
-    """``cfg`` with each ``{dotted.path: value}`` set; values are coerced to the field's type."""
+    """``cfg`` with each ``{dotted.path: value}`` set; values are coerced to the field's type.
+
+    All assignments land together (one ``dataclasses.replace`` per config level), so checks
+    that relate fields (``n_step > 1`` needs ``replay_capacity`` a multiple of ``num_envs``) see
+    the final values whatever order the assignments come in."""
+    tree: dict[str, Any] = {}
     for key, value in (overrides or {}).items():
         path = resolve_path(cfg, key).split(".")
+        node = tree
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+            if isinstance(node, _Leaf):
+                raise ValueError(f"{key}: {part} is set as a whole by {node.key}; set one or the other")
+        if isinstance(node.get(path[-1]), dict):
+            raise ValueError(f"{key} is a group of fields that other assignments set field by field")
+        node[path[-1]] = _Leaf(key, value)
+    return _apply(cfg, tree) if tree else cfg
 
-        def _set(obj, parts, key=key, value=value):
-            hints = _hints(type(obj))
-            if len(parts) == 1:
-                if dataclasses.is_dataclass(getattr(obj, parts[0])) and not isinstance(value, dict):
-                    raise ValueError(f"{key} is a group of fields; set one of its fields instead")
-                new = _checked(hints[parts[0]], value, key)
-                return dataclasses.replace(obj, **{parts[0]: new})
-            return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:], key, value)})
 
-        cfg = _set(cfg, path)
-    return cfg
+def _apply(obj: Any, tree: dict[str, Any]) -> Any:
+    hints = _hints(type(obj))
+    changes = {}
+    for name, sub in tree.items():
+        if isinstance(sub, _Leaf):
+            if dataclasses.is_dataclass(getattr(obj, name)) and not isinstance(sub.value, dict):
+                raise ValueError(f"{sub.key} is a group of fields; set one of its fields instead")
+            changes[name] = _checked(hints[name], sub.value, sub.key)
+        else:
+            changes[name] = _apply(getattr(obj, name), sub)
+    return dataclasses.replace(obj, **changes)
 
 
 def parse_assignments(items: typing.Iterable[str]) -> dict[str, Any]:

@@ -58,6 +58,14 @@ def test_config_round_trip_and_overrides():
         train.make_config("tpu")
     with pytest.raises(ValueError, match="replay_capacity"):
         tiny_config(replay_capacity=2)
+    # Assignments land together: a check that relates two fields sees both, in either order.
+    for over in ({"n_step": 5, "replay_capacity": 1024000}, {"replay_capacity": 1024000, "n_step": 5}):
+        c = train.make_config("gpu", {**over, "sac.batch_size": 64, "env.scene.clearance": 0.0008})
+        assert (c.n_step, c.replay_capacity, c.sac.batch_size, c.env.scene.clearance) == (5, 1024000, 64, 0.0008)
+    with pytest.raises(ValueError, match="multiple of num_envs"):
+        train.make_config("gpu", {"n_step": 5})
+    with pytest.raises(ValueError, match="group of fields"):
+        configs.override(cfg, {"sac": 1})
 
 
 def test_guided_env_targets(full_run):
