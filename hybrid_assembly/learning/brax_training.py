@@ -30,6 +30,7 @@ from brax.envs.wrappers import training as brax_wrappers
 from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly.sim import rollout
 
+
 class TruncationWrapper(Wrapper):
     """``info['truncation']``: the episode ended for any reason but a terminal one (the env's
     own rule, :func:`hybrid_assembly.envs.l_insertion.env.terminal_rule`)."""
