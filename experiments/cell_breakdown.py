@@ -10,6 +10,12 @@ and reports, for each factor, the success rate in the low / middle / high third 
 
     python -m hybrid_assembly.experiments.cell_breakdown --starts 128 [--skill DIR] [--action NAME]
     python -m hybrid_assembly.experiments.cell_breakdown --starts 128 --run RUN_DIR [--epoch N]   (a learner)
+    python -m hybrid_assembly.experiments.cell_breakdown --starts 128 --lip-rule [zmin=1.2,fz=-3,...]
+
+``--lip-rule`` is a policy-free *feedback* baseline (:class:`LipRule`): the base gains, and,
+whenever the observation says the part is stalled on the fixture's lip, a soft push toward
++x. It reads only what a deployed policy reads, so what it seats a memoryless learned policy
+can seat.
 
 Prints the table, writes ``cell_breakdown.json`` (every episode's factors and outcome),
 ``cell_breakdown.md`` and ``cell_breakdown.png`` (success per third, one panel per factor)
@@ -19,6 +25,7 @@ to ``--out``. Measured results: ``docs/uncertainty.md``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import time
@@ -32,6 +39,67 @@ from hybrid_assembly.experiments import baselines
 from hybrid_assembly.learning import train
 from hybrid_assembly.robot import action_spaces
 from hybrid_assembly.sim import rollout
+
+
+@dataclasses.dataclass(frozen=True)
+class LipRule:
+    """A hand-written state-feedback rule on the policy's observation (no privileged input).
+
+    It acts with the base gains until the part is *held on the lip*: more than ``zmin`` above
+    the goal in the believed frame, moving slower than ``vmax``, pressing down harder than
+    ``-fz`` on the (biased) wrist sensor, after policy step ``after``. Then it adds the twist
+    ``push`` along +x (a_p x, 1 = the action space's full 10 mm/s) and softens the position
+    gain to ``pd`` (the K_p^p exponent: -1 is base / pd_range). Under the robust
+    distribution the base gains jam there whenever the fixture is believed on the -x side."""
+
+    zmin: float = 1.2
+    """Height above the goal [mm] (observation's goal-relative z)."""
+    vmax: float = 1.0
+    """Speed below which the part counts as stalled [mm/s] (observation's twist)."""
+    fz: float = -3.0
+    """Measured contact force along z below which it counts as pressing [N]."""
+    push: float = 1.0
+    """a_p x while held [-1, 1]."""
+    pd: float = -1.0
+    """K_p^p action while held [-1, 1]."""
+    after: int = 100
+    """Policy steps before the rule may act (the approach)."""
+
+    def __post_init__(self):
+        if not (-1.0 <= self.push <= 1.0 and -1.0 <= self.pd <= 1.0):
+            raise ValueError(f"push and pd are actions in [-1, 1], got push={self.push}, pd={self.pd}")
+        if self.vmax <= 0:
+            raise ValueError(f"vmax must be > 0, got {self.vmax}")
+
+    @classmethod
+    def parse(cls, text: str) -> LipRule:
+        """``"zmin=1.0,fz=-2"`` (any of the fields; empty: the defaults)."""
+        names = {f.name: f.type for f in dataclasses.fields(cls)}
+        kw = {}
+        for item in filter(None, (t.strip() for t in text.split(","))):
+            k, eq, v = item.partition("=")
+            if not eq or k not in names:
+                raise ValueError(f"--lip-rule takes name=value pairs of {sorted(names)}, got {item!r}")
+            kw[k] = int(v) if k == "after" else float(v)
+        return cls(**kw)
+
+    def held(self, obs: jax.Array, step: jax.Array, env_cfg) -> jax.Array:
+        """Per env: is the part held on the lip? ``obs`` [B, obs]: the env's layout (module doc
+        of ``envs/l_insertion/env.py``: 6:12 wrench / f_max, 12:18 twist / obs_vel_scale,
+        18:24 pose relative to the goal / p_max)."""
+        rel_z = obs[:, 20] * env_cfg.reward.p_max[2] * 1e3
+        speed = jnp.linalg.norm(obs[:, 12:15] * jnp.asarray(env_cfg.obs_vel_scale[:3]), axis=1) * 1e3
+        f_z = obs[:, 8] * env_cfg.reward.f_max[2]
+        return (rel_z > self.zmin) & (speed < self.vmax) & (f_z < self.fz) & (step > self.after)
+
+    def act(self, a0: jax.Array, obs: jax.Array, step: jax.Array, env_cfg) -> jax.Array:
+        """The base action ``a0`` (``[A]`` or ``[B, A]``, layout ``[a_p (6), K_p^p, ...]``), pushed where held."""
+        pushed = a0.at[..., 0].set(self.push).at[..., 6].set(self.pd)
+        return jnp.where(self.held(obs, step, env_cfg)[:, None], pushed, a0)
+
+    def label(self) -> str:
+        d = dataclasses.asdict(self)
+        return "lip rule (" + ", ".join(f"{k} {v:g}" for k, v in d.items()) + ")"
 
 
 def factors(final_state) -> dict[str, np.ndarray]:
@@ -70,10 +138,11 @@ def by_thirds(values: np.ndarray, success: np.ndarray) -> list[dict] | None:
 
 def run(cfg: train.TrainConfig, starts: int = 128, action: str = "neutral a = 0 (s 0.5, K_p^p 10)",
         out: pathlib.Path | None = None, policies=None, labels=None, twist=None, twist_from: int = 0,
-        log=print) -> list[dict]:
+        rule: LipRule | None = None, log=print) -> list[dict]:
     """Roll ``action`` (a name of :data:`baselines.ACTIONS`) or each of ``policies``
     (:class:`~hybrid_assembly.learning.policy.Policy` objects, deterministic; one compiled
-    program for all, the policy is its argument) out on ``starts`` held-out episodes (the
+    program for all, the policy is its argument), or ``action`` under the feedback ``rule``,
+    out on ``starts`` held-out episodes (the
     trainer's evaluation episodes for ``cfg.seed``); returns one ``{"episodes": ..., "factors":
     {name: thirds}, "summary": ...}`` per policy (one for the action). A skill trained here is
     kept in ``out/skill`` (and reused from there)."""
@@ -93,6 +162,9 @@ def run(cfg: train.TrainConfig, starts: int = 128, action: str = "neutral a = 0 
         def act(s):
             if pol is not None:
                 return pol.act(s.obs)
+            if rule is not None:
+                return rule.act(jnp.broadcast_to(a0, (s.obs.shape[0], a0.shape[0])), s.obs,
+                                s.pipeline_state.step, cfg.env)
             # The twist from policy step ``twist_from`` on (an open-loop, blind rule: no reading used).
             late = (s.pipeline_state.step >= twist_from)[:, None]
             return jnp.where(late, a, a0)
@@ -106,6 +178,8 @@ def run(cfg: train.TrainConfig, starts: int = 128, action: str = "neutral a = 0 
     for k, pol_k in enumerate(policies or [None]):
         name = (labels[k] if labels else None) or (action if twist is None else f"{action} + a_p {list(twist)}"
                                                     + (f" from step {twist_from}" if twist_from else ""))
+        if rule is not None and pol_k is None:
+            name = f"{action} + {rule.label()}"
         t0 = time.perf_counter()
         stats, end_pose = jax.device_get(jitted(keys, pol_k))
         log(f"{starts} episodes of {name!r} in {time.perf_counter() - t0:.0f} s")
@@ -177,6 +251,9 @@ def main(argv=None) -> int:
                    help="a steady extra twist on the constant action: six numbers in [-1, 1], comma-separated "
                         "(a_p, scaled by the action space's pose_scale: 1 = 10 mm/s or 0.1 rad/s)")
     p.add_argument("--twist-from", type=int, default=0, help="apply --twist from this policy step on (default 0)")
+    p.add_argument("--lip-rule", nargs="?", const="", default=None, metavar="NAME=VALUE,...",
+                   help="the feedback baseline LipRule on top of the action (optionally its fields, e.g. "
+                        "'zmin=1.2,fz=-3,push=1,pd=-1'); not with --twist")
     p.add_argument("--run", type=pathlib.Path, default=None,
                    help="a training run: each seed's policy of --epoch instead of a constant action")
     p.add_argument("--epoch", type=int, default=None, help="with --run: an evaluated epoch (default: the last)")
@@ -192,6 +269,14 @@ def main(argv=None) -> int:
             p.error(f"--twist takes six numbers, got {a.twist!r}")
         if len(twist) != 6 or max(abs(v) for v in twist) > 1:
             p.error(f"--twist takes six numbers in [-1, 1], got {a.twist!r}")
+    rule = None
+    if a.lip_rule is not None:
+        if twist is not None or a.run is not None:
+            p.error("--lip-rule acts on a constant action: not with --twist or --run")
+        try:
+            rule = LipRule.parse(a.lip_rule)
+        except ValueError as e:
+            p.error(str(e))
     a.out.mkdir(parents=True, exist_ok=True)
     if a.run is not None:
         from hybrid_assembly.learning import runs
@@ -212,7 +297,7 @@ def main(argv=None) -> int:
         if a.framework:
             over["framework"] = a.framework
         results = run(train.make_config("cpu", over, uncertainty="robust"), a.starts, a.action, out=a.out,
-                      twist=twist, twist_from=a.twist_from)
+                      twist=twist, twist_from=a.twist_from, rule=rule)
     tables = "\n\n".join(format_table(r) for r in results)
     print(tables)
     (a.out / "cell_breakdown.json").write_text(json.dumps(results if len(results) > 1 else results[0], indent=1))

@@ -44,3 +44,32 @@ def test_thirds_show_the_factor_that_decides_and_skip_the_constant_ones():
     rows = [line for line in table.splitlines() if line.startswith("| ") and "factor" not in line]
     assert rows[0].startswith("| fixture x [mm] |")  # the largest spread first
     assert "clearance" not in table
+
+
+def test_lip_rule_pushes_only_a_part_held_on_the_lip():
+    import jax.numpy as jnp
+    import pytest
+
+    from hybrid_assembly import envs
+
+    env_cfg = envs.default_config("l_insertion", "robust")
+    rule = cb.LipRule()
+    obs = np.zeros((4, 39), np.float32)
+    # env 0: 2.4 mm above the goal, still, pressing 7 N down (the -x jam); env 1: the same but
+    # moving at 5 mm/s (on its way); env 2: resting at the goal's height; env 3: held, but early.
+    obs[:, 20] = [2.4e-3 / env_cfg.reward.p_max[2]] * 2 + [0.0, 2.4e-3 / env_cfg.reward.p_max[2]]
+    obs[1, 12] = 5e-3 / env_cfg.obs_vel_scale[0]
+    obs[:, 8] = -7.0 / env_cfg.reward.f_max[2]
+    step = jnp.asarray([300, 300, 300, 50])
+    a0 = jnp.zeros((4, 14))
+    held = np.asarray(rule.held(jnp.asarray(obs), step, env_cfg))
+    assert held.tolist() == [True, False, False, False]
+    a = np.asarray(rule.act(a0, jnp.asarray(obs), step, env_cfg))
+    assert a[0, 0] == 1.0 and a[0, 6] == -1.0 and np.count_nonzero(a[0]) == 2
+    assert not np.any(a[1:])
+    assert cb.LipRule.parse("zmin=1.0, fz=-2,after=50") == cb.LipRule(zmin=1.0, fz=-2.0, after=50)
+    assert cb.LipRule.parse("") == cb.LipRule()
+    with pytest.raises(ValueError, match="name=value"):
+        cb.LipRule.parse("height=3")
+    with pytest.raises(ValueError, match=r"\[-1, 1\]"):
+        cb.LipRule(push=2.0)
