@@ -5,6 +5,7 @@
 #      programs are skipped and cut ones resume;
 #   3. `sweep SPEC --jobs JOBS` under a time limit (LIMIT s): JOBS programs at once on the one
 #      GPU, each in its own process;
+#   (a spec with "skill_path": "gpu_results/skill" gets that skill trained first if absent);
 #   4. the sweep's table of what is there; everything but checkpoints packed into
 #      $OUT/NAME.tar.gz (the runs' metrics.csv, config.json, logs).
 # Run from the repo root through the device tool, carrying .whl (and gpu_results if present):
@@ -19,6 +20,13 @@ LOG="$OUT/gpu_sweep_$NAME.log"
 exec > >(tee -a "$LOG") 2>&1
 source benchmarks/gpu_setup.sh
 unpack "$NAME"
+# A sweep whose programs share one skill policy (base "skill_path": "gpu_results/skill") gets
+# it trained here once, unless a call before brought it back (carry gpu_results).
+if grep -q '"gpu_results/skill"' "$SPEC" && [ ! -f gpu_results/skill/skill.msgpack ]; then
+  stamp "== skill policy for the sweep (gpu_results/skill)"
+  mkdir -p gpu_results && $CLI skill train --method hgcil --steps 5000 --out gpu_results/skill
+  mkdir -p "$OUT/skill" && cp gpu_results/skill/* "$OUT/skill/"
+fi
 stamp "== sweep $SPEC, $JOBS at a time, limit $LIMIT s"
 timeout "$LIMIT" $CLI sweep "$SPEC" --out "$RUNS/$NAME" --jobs "$JOBS" ${ONLY:+--only $ONLY}
 stamp "sweep exit $?"
