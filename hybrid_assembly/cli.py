@@ -661,7 +661,7 @@ class DeployPlot:
 
 
 def cmd_deploy_run(a: DeployRun) -> int:
-    from hybrid_assembly.deployment import bundle, deploy
+    from hybrid_assembly.deployment import bundle, deploy, robots
 
     if a.video is not None and a.robot != "mujoco":
         print("error: --video needs the simulated robot", file=sys.stderr)
@@ -671,8 +671,8 @@ def cmd_deploy_run(a: DeployRun) -> int:
         return 2
     try:
         b = bundle.load(a.bundle).with_world(_assignments(a.set))
-        fixture = deploy.FixtureCalibration.load(a.fixture) if a.fixture is not None else None
-        robot = deploy.URRtdeRobot(a.host) if a.robot == "ur-rtde" else None
+        fixture = robots.FixtureCalibration.load(a.fixture) if a.fixture is not None else None
+        robot = robots.URRtdeRobot(a.host) if a.robot == "ur-rtde" else None
         task = a.task or type(b.env_config.scene).task  # --compare must be a policy of the same task
         dep = deploy.Deployer(b, robot, deploy.DeployConfig(fixture=fixture, task=task))
         compare = deploy.Deployer(bundle.load(a.compare), config=dep.config) if a.compare is not None else None
@@ -754,13 +754,13 @@ def cmd_deploy_eval(a: DeployEval) -> int:
 
 
 def cmd_deploy_plot(a: DeployPlot) -> int:
-    from hybrid_assembly.deployment import deploy
+    from hybrid_assembly.deployment import reports
 
     labels = list(a.labels) or [p.stem for p in a.logs]
     if len(labels) != len(a.logs):
         raise ValueError("give one label per log")
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    deploy.plot_policy(a.out, [(lab, deploy.EpisodeLog.load(p)) for lab, p in zip(labels, a.logs)])
+    reports.plot_policy(a.out, [(lab, reports.EpisodeLog.load(p)) for lab, p in zip(labels, a.logs)])
     print(f"wrote {a.out}")
     return 0
 

@@ -9,7 +9,7 @@ import pytest
 from hybrid_assembly.envs import l_insertion
 
 from hybrid_assembly import cli, envs
-from hybrid_assembly.deployment import bundle, deploy
+from hybrid_assembly.deployment import bundle, deploy, reports, robots
 from hybrid_assembly.imitation import guidance
 
 
@@ -79,7 +79,7 @@ def test_hard_wrench_limit_stops_at_once(tiny_bundle):
     assert len(log.q_targets) < 10 * 25
 
 
-class _RecordingMuJoCo(deploy.MuJoCoRobot):
+class _RecordingMuJoCo(robots.MuJoCoRobot):
     def __init__(self, model):
         super().__init__(model)
         self.q, self.qd, self.raw = [], [], []
@@ -190,7 +190,7 @@ def test_ur_rtde_replays_the_exact_command_stream(tiny_bundle):
     fake = _FakeRTDE(q, qd, tcp)
     # The fake's clock, not the wall clock: on a loaded CI machine a 2 ms cycle of this Python
     # loop overruns, and five in a row stop the arm (the fault the overrun test checks).
-    ur = deploy.URRtdeRobot(control=fake, receive=fake, clock=fake.clock)
+    ur = robots.URRtdeRobot(control=fake, receive=fake, clock=fake.clock)
     got = deploy.Deployer(b, ur).run_episode(q0, max_steps=4)
     servo = [c for c in fake.calls if c[0] == "servoJ"]
     assert [c[0] for c in fake.calls[:4]] == ["setTcp", "setPayload", "moveJ", "zeroFtSensor"]
@@ -222,7 +222,7 @@ def test_ur_rtde_safety_habits(tiny_bundle, tmp_path):
         fake = _FakeRTDE(q, qd, tcp)
         for k, v in faults.items():
             setattr(fake, k, v)
-        ur = deploy.URRtdeRobot(control=fake, receive=fake, clock=fake.clock)
+        ur = robots.URRtdeRobot(control=fake, receive=fake, clock=fake.clock)
         dep = deploy.Deployer(b, ur)
         out = tmp_path / f"s{len(list(tmp_path.iterdir()))}"
         err = None
@@ -261,7 +261,7 @@ def test_ur_rtde_safety_habits(tiny_bundle, tmp_path):
             if self.k == 7:
                 raise KeyboardInterrupt
     fake = CtrlC(q, qd, tcp)
-    dep = deploy.Deployer(b, deploy.URRtdeRobot(control=fake, receive=fake, clock=fake.clock))
+    dep = deploy.Deployer(b, robots.URRtdeRobot(control=fake, receive=fake, clock=fake.clock))
     with pytest.raises(KeyboardInterrupt):
         deploy.run_episodes(dep, p0[None], tmp_path / "ctrlc", max_steps=4, log=lambda s: None)
     assert [c[0] for c in fake.calls][-4:] == ["servoStop", "stopScript", "disconnect", "disconnect"]
@@ -274,7 +274,7 @@ def test_fixture_calibration(tiny_bundle, tmp_path):
     a shifted one moves the start (and every command) with it; bad files are refused with the reason."""
     b = tiny_bundle[1]
     base = deploy.Deployer(b)
-    model_fx = deploy.FixtureCalibration.of_model(base.env.mj_model)
+    model_fx = robots.FixtureCalibration.of_model(base.env.mj_model)
     p0 = np.asarray(base.env.config.start_pose)
     q_model = base.start_joints(p0)
     same = deploy.Deployer(b, config=deploy.DeployConfig(fixture=model_fx))
@@ -300,7 +300,7 @@ def test_fixture_calibration(tiny_bundle, tmp_path):
     # Files: quaternion or rpy; errors say what is wrong.
     f = tmp_path / "fixture.json"
     f.write_text(json.dumps({"position": list(model_fx.position), "rpy": [0.0, 0.0, 0.0]}))
-    assert deploy.FixtureCalibration.load(f).quaternion == (1.0, 0.0, 0.0, 0.0)
+    assert robots.FixtureCalibration.load(f).quaternion == (1.0, 0.0, 0.0, 0.0)
     for bad, msg in ((json.dumps({"position": [0.3, 0, 0]}), "one of 'quaternion' or 'rpy'"),
                      (json.dumps({"position": [300, 0, 0], "rpy": [0, 0, 0]}), "millimetres"),
                      (json.dumps({"position": [0.3, 0, 0], "quaternion": [1, 1, 0, 0]}), "unit norm"),
@@ -308,12 +308,12 @@ def test_fixture_calibration(tiny_bundle, tmp_path):
                      ("{not json", "not JSON")):
         f.write_text(bad)
         with pytest.raises(ValueError, match=msg):
-            deploy.FixtureCalibration.load(f)
+            robots.FixtureCalibration.load(f)
     with pytest.raises(ValueError, match="no such file"):
-        deploy.FixtureCalibration.load(tmp_path / "missing.json")
+        robots.FixtureCalibration.load(tmp_path / "missing.json")
 
 
-class _FaultyMuJoCo(deploy.MuJoCoRobot):
+class _FaultyMuJoCo(robots.MuJoCoRobot):
     """The simulated UR3e with one sensor fault from 2 ms tick ``at`` on, for ``ticks`` ticks."""
 
     def __init__(self, model):
@@ -404,17 +404,17 @@ def test_missing_ur_rtde_says_how_to_install():
     except ImportError:
         pass
     with pytest.raises(RuntimeError, match=r"hybrid-assembly\[ur\]"):
-        deploy.URRtdeRobot("10.0.0.1")
+        robots.URRtdeRobot("10.0.0.1")
 
 
 def test_episode_log_round_trip_and_fig8(deployer, tmp_path):
     q0 = deployer.env.solve_ik_cpu(np.asarray(deployer.env.config.start_pose))
     log = deployer.run_episode(q0, max_steps=3)
     log.save(tmp_path / "ep.npz")
-    back = deploy.EpisodeLog.load(tmp_path / "ep.npz")
+    back = reports.EpisodeLog.load(tmp_path / "ep.npz")
     np.testing.assert_array_equal(back.q_targets, log.q_targets)
     assert back.summary == log.summary and back.kp_pos.shape == (3, 6)
-    deploy.plot_policy(tmp_path / "fig8.png", [("a", log), ("b", back)])
+    reports.plot_policy(tmp_path / "fig8.png", [("a", log), ("b", back)])
     assert (tmp_path / "fig8.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -438,7 +438,7 @@ def test_video_off_screen(deployer, tmp_path):
     """Frames rendered off-screen (EGL without a display: the package chooses it before MuJoCo
     loads) and written as an animated GIF, one frame per policy step."""
     try:
-        rec = deploy.VideoRecorder(deployer.env.mj_model, tmp_path / "v.gif")
+        rec = reports.VideoRecorder(deployer.env.mj_model, tmp_path / "v.gif")
     except RuntimeError as e:
         pytest.skip(f"no off-screen OpenGL on this machine: {e}")
     q0 = deployer.env.solve_ik_cpu(np.asarray(deployer.env.config.start_pose))
@@ -450,7 +450,7 @@ def test_video_off_screen(deployer, tmp_path):
     frames = np.stack([np.asarray(f) for f in rec.frames])
     assert frames.std() > 5.0  # a rendered scene, not a blank image
     with pytest.raises(ValueError, match=".gif or .mp4"):
-        deploy.VideoRecorder(deployer.env.mj_model, tmp_path / "v.avi")
+        reports.VideoRecorder(deployer.env.mj_model, tmp_path / "v.avi")
 
 
 def test_deploy_stress_conditions_change_the_world_not_the_belief(tiny_bundle, tmp_path, capsys):

@@ -7,11 +7,11 @@ controller tick with IK and fail-safe (:meth:`LInsertion.control_tick`). Kinemat
 from native MuJoCo forward kinematics of the robot's joint readings (on hardware, the same
 model is the robot's FK); as in training, each tick sees kinematics one 2 ms cycle old.
 
-A :class:`Robot` reads joints and the wrist wrench and takes a joint target every 2 ms.
-:class:`MuJoCoRobot` simulates the UR3e in native MuJoCo; :class:`URRtdeRobot` drives the real
-arm through ``ur-rtde`` (``servoJ`` at 500 Hz, TCP force from RTDE, F/T zeroed at reset). The
-hardware class has only been run against a recording stand-in of the ``ur-rtde`` interfaces
-(tests), never on a robot.
+The robot interfaces (:class:`~hybrid_assembly.deployment.robots.Robot`, the native-MuJoCo
+UR3e and the ``ur-rtde`` arm) are :mod:`hybrid_assembly.deployment.robots`; the episode's log,
+Fig. 8 and video :mod:`hybrid_assembly.deployment.reports`. This module is the episode itself:
+the bundle checks, the :class:`Deployer` (one policy step and its 25 servo ticks around the
+robot's I/O), batches of episodes and the sim-to-sim comparison.
 
 Safety on top of the training fail-safe: a hard wrench limit that stops the arm at once and
 ends the episode (``hard_limit``), the UR3e joint speed limits enforced on every command, and
@@ -22,12 +22,10 @@ ending the episode as ``sensor_fault``.
 
 from __future__ import annotations
 
-import abc
 import dataclasses
 import json
 import pathlib
 from collections.abc import Callable
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -35,6 +33,8 @@ import mujoco
 import numpy as np
 
 from hybrid_assembly.deployment import bundle as bundle_lib
+from hybrid_assembly.deployment.reports import EpisodeLog, VideoRecorder, plot_policy
+from hybrid_assembly.deployment.robots import CONTROL_HZ, FixtureCalibration, MuJoCoRobot, Robot, ToolSetup
 from hybrid_assembly.deployment.sensor_guard import SensorGuard, SensorGuardConfig
 from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly.envs.l_insertion import scene as scene_lib
@@ -47,7 +47,7 @@ from hybrid_assembly.sim import rollout
 class DeployConfig:
     """What the deployment side expects of a bundle, and its extra safety limits."""
 
-    control_hz: float = 500.0
+    control_hz: float = CONTROL_HZ
     """Servo rate of the robot [Hz]."""
     policy_hz: float = 20.0
     """Policy rate [Hz]."""
@@ -100,390 +100,7 @@ def check_bundle(b: bundle_lib.Bundle, cfg: DeployConfig) -> None:
         raise bundle_lib.BundleError("bundle refused: " + "; ".join(diffs))
 
 
-# ----------------------------------------------------------------------------- robots
-
-
-class Robot(abc.ABC):
-    """The hardware interface the wrapper needs (one 2 ms servo cycle per ``send_joint_targets``)."""
-
-    wrench_frame: str = "sensor"
-    """Frame of :meth:`read_wrench`: 'sensor' (raw F/T reading, MuJoCo's convention: the force the
-    wrist exerts on the tool) or 'base' (external wrench on the TCP in the robot base frame, UR's)."""
-
-    @abc.abstractmethod
-    def reset(self, q0: np.ndarray) -> None:
-        """Move to joint configuration ``q0`` and zero the F/T sensor."""
-
-    @abc.abstractmethod
-    def read_joints(self) -> tuple[np.ndarray, np.ndarray]:
-        """Joint positions [rad] and velocities [rad/s]."""
-
-    @abc.abstractmethod
-    def read_wrench(self) -> np.ndarray:
-        """Force [N] and torque [N m] at the flange, in :attr:`wrench_frame`."""
-
-    @abc.abstractmethod
-    def send_joint_targets(self, q: np.ndarray) -> None:
-        """Command joint targets for the next 2 ms cycle (blocks for the cycle)."""
-
-    @abc.abstractmethod
-    def stop(self) -> None:
-        """Stop motion now."""
-
-    def read_stamp(self) -> float | None:
-        """Time stamp of the latest readings (a new value per fresh packet), or None where the
-        interface gives none (then dropouts cannot be told from a steady state)."""
-        return None
-
-    def configure(self, tool: ToolSetup) -> None:  # noqa: B027 - optional hook, a no-op by default
-        """Tell the robot what it carries (TCP and payload) before the first episode; the
-        simulated robot's model already has them."""
-
-    def safety_fault(self) -> str | None:
-        """Why the robot's own safety system forbids motion now (a protective or emergency stop,
-        a safety fault, repeated control-cycle overruns), or None. Checked every 2 ms cycle."""
-        return None
-
-    @property
-    def overruns(self) -> int:
-        """Control cycles that took longer than their period so far (0 where not timed)."""
-        return 0
-
-    def close(self) -> None:
-        """Stop and release the robot: called on every exit of a session, errors and Ctrl-C included."""
-        self.stop()
-
-
-@dataclasses.dataclass(frozen=True)
-class ToolSetup:
-    """What the robot carries, from the bundle's scene: the tool centre point (the part frame
-    in the flange frame, UR's pose vector ``[x, y, z, rx, ry, rz]``, metres and a rotation vector)
-    and the payload (mass [kg], centre of gravity in the flange frame [m])."""
-
-    tcp: tuple[float, ...]
-    payload_kg: float
-    cog: tuple[float, float, float]
-
-    @classmethod
-    def of_model(cls, model: mujoco.MjModel) -> ToolSetup:
-        """From the robot model: the nominal part frame (site ``part_nominal``, the grasp the
-        policy was trained with) and the bodies below the flange (gripper and part)."""
-        d = mujoco.MjData(model)
-        mujoco.mj_forward(model, d)
-        fl, part = model.site("flange").id, model.site("part_nominal").id
-        r_fl = d.site_xmat[fl].reshape(3, 3)
-        pos = r_fl.T @ (d.site_xpos[part] - d.site_xpos[fl])
-        rel = r_fl.T @ d.site_xmat[part].reshape(3, 3)
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, rel.reshape(-1))
-        rotvec = np.zeros(3)
-        mujoco.mju_quat2Vel(rotvec, quat, 1.0)
-        tool = model.site_bodyid[fl]
-        mass = float(model.body_subtreemass[tool])
-        cog = r_fl.T @ (d.subtree_com[tool] - d.site_xpos[fl]) if mass > 0 else np.zeros(3)
-        return cls(tcp=tuple(float(v) for v in np.concatenate([pos, rotvec])), payload_kg=mass,
-                   cog=tuple(float(v) for v in cog))
-
-
-@dataclasses.dataclass(frozen=True)
-class FixtureCalibration:
-    """Where the fixture (the task frame) is in the robot's base frame, as measured in the cell.
-
-    Training uses the model's constant; on a real cell the fixture is wherever it was bolted
-    down, so ``deploy run --fixture FILE`` gives its measured pose: a JSON object
-    ``{"position": [x, y, z], "quaternion": [w, x, y, z]}`` (metres; or ``"rpy": [roll, pitch,
-    yaw]`` in radians, fixed axes x-y-z, instead of the quaternion). Everything the robot
-    believes about the task (measured pose, IK of the start pose and of every command) then
-    uses it; in simulation a calibration that differs from the model's is a mis-measured fixture.
-    """
-
-    position: tuple[float, float, float]
-    quaternion: tuple[float, float, float, float]
-    """Unit quaternion ``w, x, y, z``."""
-
-    def __post_init__(self):
-        pos, q = np.asarray(self.position, float), np.asarray(self.quaternion, float)
-        if pos.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(q))):
-            raise ValueError("fixture calibration: position needs 3 finite numbers and quaternion 4")
-        if abs(np.linalg.norm(q) - 1.0) > 1e-3:
-            raise ValueError(f"fixture calibration: the quaternion must have unit norm, got {np.linalg.norm(q):.4f}")
-        if np.linalg.norm(pos) > 2.0:
-            raise ValueError(f"fixture calibration: position {pos.tolist()} is {np.linalg.norm(pos):.2f} m from the "
-                             f"base, beyond any UR3e reach (metres expected, not millimetres)")
-
-    @property
-    def matrix(self) -> np.ndarray:
-        q = np.asarray(self.quaternion, float)
-        m = np.zeros(9)
-        mujoco.mju_quat2Mat(m, q / np.linalg.norm(q))
-        return m.reshape(3, 3)
-
-    @classmethod
-    def load(cls, path: pathlib.Path) -> FixtureCalibration:
-        """Read and check a calibration file (errors name the file and the problem)."""
-        path = pathlib.Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise ValueError(f"fixture calibration {path}: no such file") from None
-        except json.JSONDecodeError as e:
-            raise ValueError(f"fixture calibration {path}: not JSON ({e})") from None
-        if not isinstance(data, dict) or "position" not in data or ("quaternion" in data) == ("rpy" in data):
-            raise ValueError(f"fixture calibration {path}: needs 'position' and one of 'quaternion' or 'rpy'")
-        unknown = set(data) - {"position", "quaternion", "rpy", "comment"}
-        if unknown:
-            raise ValueError(f"fixture calibration {path}: unknown keys {sorted(unknown)}")
-        if "rpy" in data:
-            rpy = np.asarray(data["rpy"], float)
-            if rpy.shape != (3,):
-                raise ValueError(f"fixture calibration {path}: rpy needs 3 angles")
-            quat = np.zeros(4)
-            mujoco.mju_euler2Quat(quat, rpy, "XYZ")
-        else:
-            quat = np.asarray(data["quaternion"], float)
-        try:
-            return cls(position=tuple(float(v) for v in data["position"]), quaternion=tuple(float(v) for v in quat))
-        except (ValueError, TypeError) as e:
-            raise ValueError(f"{path}: {e}") from None
-
-    @classmethod
-    def of_model(cls, model: mujoco.MjModel) -> FixtureCalibration:
-        """The fixture pose the model (and training) has."""
-        d = mujoco.MjData(model)
-        mujoco.mj_kinematics(model, d)
-        b = model.body("fixture").id
-        return cls(position=tuple(float(v) for v in d.xpos[b]), quaternion=tuple(float(v) for v in d.xquat[b]))
-
-
-class MuJoCoRobot(Robot):
-    """The UR3e in native MuJoCo (CPU): position servos, a wrist F/T sensor, 2 ms steps."""
-
-    wrench_frame = "sensor"
-
-    def __init__(self, model: mujoco.MjModel):
-        self.model = model
-        self.data = mujoco.MjData(model)
-        self._f = int(model.sensor_adr[model.sensor("ft_force").id])
-        self._t = int(model.sensor_adr[model.sensor("ft_torque").id])
-        self.stopped = False
-
-    def reset(self, q0):
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = q0
-        self.data.ctrl[:] = q0
-        mujoco.mj_forward(self.model, self.data)
-        self.stopped = False
-
-    def read_joints(self):
-        return self.data.qpos.copy(), self.data.qvel.copy()
-
-    def read_wrench(self):
-        d = self.data
-        return np.concatenate([d.sensordata[self._f:self._f + 3], d.sensordata[self._t:self._t + 3]])
-
-    def send_joint_targets(self, q):
-        if not self.stopped:
-            self.data.ctrl[:] = q
-        mujoco.mj_step(self.model, self.data)
-
-    def read_stamp(self):
-        return float(self.data.time)
-
-    def stop(self):
-        self.data.ctrl[:] = self.data.qpos
-        self.stopped = True
-
-
-class URRtdeRobot(Robot):
-    """A UR3e through ``ur-rtde`` (optional extra ``[ur]``); NOT run on hardware yet.
-
-    ``servoJ(q, 0, 0, 1 / control_hz, lookahead, gain)`` every cycle, paced with ``initPeriod`` /
-    ``waitPeriod``; joints from ``getActualQ`` / ``getActualQd``; the wrench from
-    ``getActualTCPForce`` (base frame, TCP set to the flange); ``zeroFtSensor`` at reset.
-    ``control`` and ``receive`` may be injected (tests pass a recording stand-in), and so may
-    ``clock`` (seconds, monotonic).
-
-    The habits of real UR drivers: :meth:`configure` sets the TCP and payload of the bundle's
-    grasp (``setTcp``, ``setPayload``); :meth:`safety_fault` reads the protective and emergency
-    stops and the safety status bits every cycle; every cycle is timed from one ``initPeriod``
-    to the next, a cycle longer than ``overrun_tolerance`` periods counts as an overrun, and
-    ``max_overruns`` of them in a row stop the arm; :meth:`close` (``servoStop``,
-    ``stopScript``, ``disconnect`` of both interfaces) runs on every exit of a session.
-    """
-
-    wrench_frame = "base"
-    FAULT_BITS = {2: "protective stop", 3: "recovery mode", 4: "safeguard stop", 5: "system emergency stop",
-                  6: "robot emergency stop", 7: "emergency stop", 8: "safety violation", 9: "safety fault",
-                  10: "stopped due to safety"}
-    """Safety status bits (RTDE ``safety_status_bits``) that forbid motion; bits 0 and 1 are the
-    normal and reduced modes."""
-
-    def __init__(self, host: str = "192.168.1.10", control: Any = None, receive: Any = None, lookahead: float = 0.1,
-                 gain: float = 300.0, move_speed: float = 0.3, move_accel: float = 0.5,
-                 control_hz: float = DeployConfig.control_hz, overrun_tolerance: float = 1.5, max_overruns: int = 5,
-                 clock: Any = None):
-        if control is None or receive is None:
-            try:
-                import rtde_control
-                import rtde_receive
-            except ImportError:
-                raise RuntimeError("the ur-rtde robot needs the optional extra: pip install 'hybrid-assembly[ur]'") from None
-            control = control or rtde_control.RTDEControlInterface(host)
-            receive = receive or rtde_receive.RTDEReceiveInterface(host)
-        import time
-
-        self.control, self.receive = control, receive
-        self.lookahead, self.gain = lookahead, gain
-        self.move_speed, self.move_accel = move_speed, move_accel
-        self.dt = 1.0 / control_hz  # the servo period, as DeployConfig checks the bundle against
-        self.overrun_tolerance, self.max_overruns = overrun_tolerance, max_overruns
-        self.clock = clock or time.perf_counter
-        self._last_cycle: float | None = None
-        self._overruns = self._in_a_row = 0
-        self.closed = False
-
-    def configure(self, tool: ToolSetup) -> None:
-        self.control.setTcp(list(tool.tcp))
-        self.control.setPayload(float(tool.payload_kg), list(tool.cog))
-
-    def reset(self, q0):
-        self.control.moveJ(list(map(float, q0)), self.move_speed, self.move_accel)
-        self.control.zeroFtSensor()
-        self._last_cycle, self._in_a_row = None, 0
-
-    def read_joints(self):
-        return np.asarray(self.receive.getActualQ(), float), np.asarray(self.receive.getActualQd(), float)
-
-    def read_wrench(self):
-        return np.asarray(self.receive.getActualTCPForce(), float)
-
-    def read_stamp(self):
-        return float(self.receive.getTimestamp())
-
-    def send_joint_targets(self, q):
-        t0 = self.control.initPeriod()
-        now = self.clock()
-        if self._last_cycle is not None:
-            if now - self._last_cycle > self.overrun_tolerance * self.dt:
-                self._overruns += 1
-                self._in_a_row += 1
-            else:
-                self._in_a_row = 0
-        self._last_cycle = now
-        self.control.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead, self.gain)
-        self.control.waitPeriod(t0)
-
-    @property
-    def overruns(self) -> int:
-        return self._overruns
-
-    def safety_fault(self) -> str | None:
-        r = self.receive
-        if r.isEmergencyStopped():
-            return "emergency stop"
-        if r.isProtectiveStopped():
-            return "protective stop"
-        bits = int(r.getSafetyStatusBits())
-        named = [name for bit, name in self.FAULT_BITS.items() if bits >> bit & 1]
-        if named:
-            return "safety status: " + ", ".join(named)
-        if self._in_a_row >= self.max_overruns:
-            return (f"{self._in_a_row} control cycles in a row over {self.overrun_tolerance:g} x the "
-                    f"{1e3 * self.dt:g} ms period")
-        return None
-
-    def stop(self):
-        self.control.servoStop()
-        self.control.stopScript()
-
-    def close(self):
-        if self.closed:
-            return
-        self.closed = True
-        try:
-            self.stop()
-        finally:
-            try:
-                self.control.disconnect()
-            finally:
-                self.receive.disconnect()
-
-
 # ----------------------------------------------------------------------------- the wrapper
-
-
-@dataclasses.dataclass
-class EpisodeLog:
-    """Per policy step arrays of one deployed episode, plus its summary."""
-
-    time: np.ndarray
-    pose: np.ndarray  # measured pose p (task frame)
-    pose_error: np.ndarray  # p_e = p_l - p
-    wrench: np.ndarray
-    target: np.ndarray  # p_l (sub-goal)
-    kp_pos: np.ndarray
-    kp_force: np.ndarray
-    s: np.ndarray
-    failsafe: np.ndarray  # bit codes per policy step: FAILSAFE_BITS
-    obs: np.ndarray  # policy input (before normalisation)
-    action: np.ndarray
-    p_cmd: np.ndarray  # controller pose command at the end of the step
-    q_targets: np.ndarray  # [ticks, 6] joint targets sent
-    summary: dict
-
-    def save(self, path: pathlib.Path) -> None:
-        path = pathlib.Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        arrays = {k: getattr(self, k) for k in ("time", "pose", "pose_error", "wrench", "target", "kp_pos", "kp_force",
-                                                 "s", "failsafe", "obs", "action", "p_cmd", "q_targets")}
-        np.savez_compressed(path, summary=np.asarray(json.dumps(self.summary)), **arrays)
-
-    @classmethod
-    def load(cls, path: pathlib.Path) -> EpisodeLog:
-        z = np.load(path)
-        return cls(**{k: z[k] for k in z.files if k != "summary"}, summary=json.loads(str(z["summary"])))
-
-    def report(self, title: str = "episode") -> str:
-        """A page a person can read after a failure: how and why the episode ended, the last
-        wrench, pose error and joint command, and the fail-safe history step by step."""
-        s = self.summary
-        lines = [f"{title}: {s['outcome']}" + (f" - {s['fault']}" if s.get("fault") else "")]
-        n = len(self.time)
-        t_end = float(self.time[-1]) if n else 0.0
-        lines.append(f"  policy steps {n} ({t_end:.2f} s), joint commands sent {len(self.q_targets)}"
-                     + (f", time to insert {s['time_to_insert_s']:.2f} s" if s.get("time_to_insert_s") else ""))
-        lines.append(f"  peak force {s['peak_force_n']:.1f} N, peak torque {s['peak_torque_nm']:.2f} N m")
-        if n:
-            w, e = self.wrench[-1], self.pose_error[-1]
-            lines.append(f"  last wrench (task frame): f = [{', '.join(f'{v:+.2f}' for v in w[:3])}] N, "
-                         f"tau = [{', '.join(f'{v:+.3f}' for v in w[3:])}] N m")
-            lines.append(f"  last pose error p_l - p: [{', '.join(f'{1e3 * v:+.2f}' for v in e[:3])}] mm, "
-                         f"[{', '.join(f'{1e3 * v:+.1f}' for v in e[3:])}] mrad")
-            lines.append(f"  last gains: K_p^p {float(np.mean(self.kp_pos[-1])):.2f}, "
-                         f"K_p^f {float(np.mean(self.kp_force[-1])):.4f}, S [{', '.join(f'{v:.2f}' for v in self.s[-1])}]")
-        if len(self.q_targets):
-            lines.append(f"  last joint command: [{', '.join(f'{v:+.4f}' for v in self.q_targets[-1])}] rad")
-        if s.get("overruns"):
-            lines.append(f"  control-cycle overruns: {s['overruns']}")
-        codes = np.asarray(self.failsafe, int)
-        history = []
-        for bit, name in FAILSAFE_BITS.items():
-            steps = np.flatnonzero(codes & bit)
-            if len(steps):
-                history.append(f"    {name}: {len(steps)} step(s), first at step {steps[0]} "
-                               f"({float(self.time[steps[0]]):.2f} s), last at step {steps[-1]}")
-        lines.append("  fail-safe history:" + ("" if history else " nothing fired"))
-        lines += history
-        faults = {k: v for k, v in (s.get("sensor_faults") or {}).items() if v}
-        if faults:
-            lines.append("  sensor checks: " + ", ".join(f"{k} {v} tick(s)" for k, v in faults.items()))
-        return "\n".join(lines)
-
-
-FAILSAFE_BITS = {1: "IK step refused", 2: "joint speed limited", 4: "force fail-safe stop", 8: "hard wrench limit",
-                 16: "stale wrench held", 32: "wrench spike rejected", 64: "non-finite reading or command",
-                 128: "joints frozen or lagging", 256: "robot safety stop"}
-"""What each bit of :attr:`EpisodeLog.failsafe` means."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -795,37 +412,6 @@ def run_episodes(dep: Deployer, starts: np.ndarray, out: pathlib.Path, max_steps
     return summary
 
 
-def plot_policy(path: pathlib.Path, logs: list[tuple[str, EpisodeLog]]) -> None:
-    """Fig. 8: p_e, f, tau, K_p^p and K_p^f against time, one column per episode (e.g. initial
-    and learned policy side by side)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = (("pose_error", slice(0, 3), "p_e pos [mm]", 1e3), ("pose_error", slice(3, 6), "p_e rot [rad]", 1.0),
-            ("wrench", slice(0, 3), "f [N]", 1.0), ("wrench", slice(3, 6), "tau [N m]", 1.0),
-            ("kp_pos", slice(0, 6), "K_p^p [1/s]", 1.0), ("kp_force", slice(0, 6), "K_p^f", 1.0))
-    fig, axes = plt.subplots(len(rows), len(logs), figsize=(5 * len(logs), 11), sharex="col", squeeze=False)
-    names = ("x", "y", "z")
-    for c, (label, log) in enumerate(logs):
-        for r, (key, sl, ylabel, scale) in enumerate(rows):
-            ax = axes[r, c]
-            data = getattr(log, key)
-            if data.size:
-                for j, col in enumerate(range(sl.start, sl.stop)):
-                    ax.plot(log.time, data[:, col] * scale, lw=1, label=(names + names)[j] if key in ("pose_error", "wrench") else None)
-            ax.set_ylabel(ylabel, fontsize=8)
-            ax.grid(alpha=0.3)
-            if r == 0:
-                ax.set_title(f"{label}: {log.summary['outcome']}", fontsize=9)
-        axes[-1, c].set_xlabel("time [s]")
-        axes[0, c].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
 # ----------------------------------------------------------------------------- start poses, video, eval
 
 
@@ -834,47 +420,6 @@ def sample_start_poses(env_cfg, n: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     half = np.asarray(env_cfg.start_range)
     return np.asarray(env_cfg.start_pose) + rng.uniform(-half, half, (n, 6))
-
-
-class VideoRecorder:
-    """Off-screen frames with ``mujoco.Renderer`` (EGL/OSMesa), written as .gif (Pillow) or
-    .mp4 (``imageio`` + ``imageio-ffmpeg``, the optional extra ``[video]``)."""
-
-    def __init__(self, model: mujoco.MjModel, path: pathlib.Path, fps: int = 20, size: tuple[int, int] = (480, 640)):
-        self.path = pathlib.Path(path)
-        if self.path.suffix not in (".gif", ".mp4"):
-            raise ValueError(f"video must end in .gif or .mp4, got {self.path.name}")
-        if self.path.suffix == ".mp4":
-            try:
-                import imageio_ffmpeg  # noqa: F401
-            except ImportError:
-                raise RuntimeError("mp4 needs imageio and imageio-ffmpeg: pip install 'hybrid-assembly[video]' "
-                                   "(or write a .gif)") from None
-        try:
-            self.renderer = mujoco.Renderer(model, *size)
-        except Exception as e:  # noqa: BLE001
-            raise RuntimeError(f"off-screen rendering failed ({e}); set MUJOCO_GL=egl (GPU/EGL) or osmesa") from None
-        self.fps, self.frames = fps, []
-        self.cam = mujoco.MjvCamera()
-        self.cam.lookat[:] = model.body("fixture").pos if model.body("fixture").pos.any() else (0.3, 0.0, 0.1)
-        self.cam.distance, self.cam.azimuth, self.cam.elevation = 0.35, 90.0, -15.0
-
-    def capture(self, data: mujoco.MjData) -> None:
-        self.renderer.update_scene(data, self.cam)
-        self.frames.append(self.renderer.render().copy())
-
-    def write(self) -> pathlib.Path:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.path.suffix == ".gif":
-            from PIL import Image
-
-            imgs = [Image.fromarray(f) for f in self.frames]
-            imgs[0].save(self.path, save_all=True, append_images=imgs[1:], duration=int(1000 / self.fps), loop=0)
-        else:
-            import imageio
-
-            imageio.mimwrite(self.path, self.frames, fps=self.fps)
-        return self.path
 
 
 def make_mjx_evaluate(b: bundle_lib.Bundle, noise: bool = False):

@@ -29,7 +29,7 @@ import pathlib
 import numpy as np
 
 from hybrid_assembly.deployment import bundle as bundle_lib
-from hybrid_assembly.deployment import deploy
+from hybrid_assembly.deployment import deploy, robots
 from hybrid_assembly.envs.l_insertion import env as env_lib
 
 
@@ -66,7 +66,7 @@ CONDITIONS = (
 """The conditions of ``deploy stress``, in table order."""
 
 
-class _DriftingMuJoCo(deploy.MuJoCoRobot):
+class _DriftingMuJoCo(robots.MuJoCoRobot):
     """The simulated UR3e whose F/T reading drifts by ``bias`` after the zeroing reading."""
 
     def __init__(self, model, bias):
@@ -85,7 +85,7 @@ class _DriftingMuJoCo(deploy.MuJoCoRobot):
         return w + self.bias
 
 
-class _FaultyLinkMuJoCo(deploy.MuJoCoRobot):
+class _FaultyLinkMuJoCo(robots.MuJoCoRobot):
     """The simulated UR3e whose readings arrive over a faulty link: dropouts repeat the last
     packet (stamp included), spikes add 100 N to one force reading. The first reading of an
     episode (the zeroing one) is clean; the faults are drawn from ``seed``."""
@@ -128,7 +128,7 @@ class _FaultyLinkMuJoCo(deploy.MuJoCoRobot):
         return self._packet[3]
 
 
-def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> deploy.MuJoCoRobot:
+def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> robots.MuJoCoRobot:
     """The simulated robot of ``cond``: the bundle's cell with ``cond``'s changes. The robot's
     belief stays the bundle's (its model's fixture pose, a zeroed sensor), so a moved fixture
     is a calibration error and a drift an unmodelled bias."""
@@ -140,7 +140,7 @@ def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> deploy.Mu
         model.body_pos[model.body("fixture").id] += np.asarray(cond.fixture_shift)
     if cond.dropout_prob > 0 or cond.spike_prob > 0:
         return _FaultyLinkMuJoCo(model, cond.dropout_prob, cond.spike_prob, seed)
-    return _DriftingMuJoCo(model, cond.sensor_bias) if any(cond.sensor_bias) else deploy.MuJoCoRobot(model)
+    return _DriftingMuJoCo(model, cond.sensor_bias) if any(cond.sensor_bias) else robots.MuJoCoRobot(model)
 
 
 def start_poses(env_cfg, cond: Condition, n: int, seed: int) -> np.ndarray:
