@@ -74,13 +74,16 @@ class LipRule:
     @classmethod
     def parse(cls, text: str) -> LipRule:
         """``"zmin=1.0,fz=-2"`` (any of the fields; empty: the defaults)."""
-        names = {f.name: f.type for f in dataclasses.fields(cls)}
+        names = sorted(f.name for f in dataclasses.fields(cls))
         kw = {}
         for item in filter(None, (t.strip() for t in text.split(","))):
-            k, eq, v = item.partition("=")
+            k, eq, v = (t.strip() for t in item.partition("="))
             if not eq or k not in names:
-                raise ValueError(f"--lip-rule takes name=value pairs of {sorted(names)}, got {item!r}")
-            kw[k] = int(v) if k == "after" else float(v)
+                raise ValueError(f"--lip-rule takes name=value pairs of {names}, got {item!r}")
+            try:
+                kw[k] = int(v) if k == "after" else float(v)
+            except ValueError:
+                raise ValueError(f"--lip-rule: {k} takes a number, got {v!r}") from None
         return cls(**kw)
 
     def held(self, obs: jax.Array, step: jax.Array, env_cfg) -> jax.Array:

@@ -71,5 +71,7 @@ def test_lip_rule_pushes_only_a_part_held_on_the_lip():
     assert cb.LipRule.parse("") == cb.LipRule()
     with pytest.raises(ValueError, match="name=value"):
         cb.LipRule.parse("height=3")
+    with pytest.raises(ValueError, match="takes a number"):
+        cb.LipRule.parse("zmin=high")
     with pytest.raises(ValueError, match=r"\[-1, 1\]"):
         cb.LipRule(push=2.0)
