@@ -189,9 +189,9 @@ def cmd_env_rollout(a: EnvRollout) -> int:
     if not a.randomize_start:
         ov.setdefault("start_range", (0.0,) * 6)
     if not 0.0 <= a.s <= 1.0:
-        raise SystemExit(f"error: --s must be in [0, 1], got {a.s}")
+        raise ValueError(f"--s must be in [0, 1], got {a.s}")
     if not -1.0 <= a.pd <= 1.0:
-        raise SystemExit(f"error: --pd must be in [-1, 1], got {a.pd}")
+        raise ValueError(f"--pd must be in [-1, 1], got {a.pd}")
     env = envs.load(a.env, config_overrides=ov)
     print(f"rolling out the {a.path!r} path ({'random' if a.randomize_start else 'nominal'} start, seed {a.seed}) "
           f"on {jax.devices()[0].platform} ...", flush=True)
@@ -224,7 +224,7 @@ def cmd_bench_env(a: BenchEnv) -> int:
     from hybrid_assembly.sim import bench
 
     if any(b < 1 for b in a.batch_sizes) or a.steps < 1:
-        raise SystemExit("error: batch sizes and --steps must be >= 1")
+        raise ValueError("batch sizes and --steps must be >= 1")
     ov = _overrides("P-14", None, None, a.set)
     bench.run_env_benchmark(a.batch_sizes, a.steps, a.out, cpu_mujoco=a.cpu_mujoco, cpu_rollouts=a.cpu_rollouts,
                             cpu_steps=a.cpu_steps, overrides=ov, physics=a.physics, tag=a.tag)
@@ -500,10 +500,10 @@ def cmd_experiment_compare(a: ExperimentCompare) -> int:
     from hybrid_assembly.experiments import learning_curves
 
     if a.labels and len(a.labels) != len(a.runs):
-        raise SystemExit(f"error: {len(a.labels)} labels for {len(a.runs)} runs")
+        raise ValueError(f"{len(a.labels)} labels for {len(a.runs)} runs")
     for r in a.runs:
         if not (r / "metrics.csv").exists():
-            raise SystemExit(f"error: {r} holds no run (no metrics.csv)")
+            raise ValueError(f"{r} holds no run (no metrics.csv)")
     labels = a.labels or tuple(r.name for r in a.runs)
     out = learning_curves.compare_runs(a.out, list(zip(labels, a.runs)), title=a.title)
     print((out / "final.csv").read_text().rstrip())
@@ -664,11 +664,9 @@ def cmd_deploy_run(a: DeployRun) -> int:
     from hybrid_assembly.deployment import bundle, deploy, robots
 
     if a.video is not None and a.robot != "mujoco":
-        print("error: --video needs the simulated robot", file=sys.stderr)
-        return 2
+        raise ValueError("--video needs the simulated robot")
     if a.episodes < 1 or (a.max_steps is not None and a.max_steps < 1):
-        print("error: --episodes and --max-steps must be >= 1", file=sys.stderr)
-        return 2
+        raise ValueError("--episodes and --max-steps must be >= 1")
     try:
         b = bundle.load(a.bundle).with_world(_assignments(a.set))
         fixture = robots.FixtureCalibration.load(a.fixture) if a.fixture is not None else None
@@ -676,9 +674,8 @@ def cmd_deploy_run(a: DeployRun) -> int:
         task = a.task or type(b.env_config.scene).task  # --compare must be a policy of the same task
         dep = deploy.Deployer(b, robot, deploy.DeployConfig(fixture=fixture, task=task))
         compare = deploy.Deployer(bundle.load(a.compare), config=dep.config) if a.compare is not None else None
-    except (bundle.BundleError, RuntimeError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    except RuntimeError as e:  # ur-rtde missing or the robot unreachable: a setup error, before any motion
+        raise ValueError(str(e)) from None
     name = a.bundle.resolve().name if a.bundle.resolve().name != "bundle" else a.bundle.resolve().parent.name
     out = a.out or pathlib.Path("runs/deploy") / name
     print(f"deploying {a.bundle} ({b.framework} + SAC, {b.env_config.action_space}) on {a.robot}: {a.episodes} episode(s)")
@@ -703,20 +700,13 @@ def cmd_deploy_stress(a: DeployStress) -> int:
     known = {c.name: c for c in stress.CONDITIONS}
     unknown = [c for c in a.conditions if c not in known]
     if unknown:
-        print(f"error: unknown condition(s) {unknown}; choose from {list(known)}", file=sys.stderr)
-        return 2
+        raise ValueError(f"unknown condition(s) {unknown}; choose from {list(known)}")
     if a.episodes < 1:
-        print("error: --episodes must be >= 1", file=sys.stderr)
-        return 2
+        raise ValueError("--episodes must be >= 1")
     labels = [p.resolve().name if p.resolve().name != "bundle" else p.resolve().parent.name for p in a.bundles]
     if len(set(labels)) != len(labels):
-        print(f"error: bundles need distinct folder names, got {labels}", file=sys.stderr)
-        return 2
-    try:
-        bundles = {lab: bundle.load(p) for lab, p in zip(labels, a.bundles)}
-    except bundle.BundleError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        raise ValueError(f"bundles need distinct folder names, got {labels}")
+    bundles = {lab: bundle.load(p) for lab, p in zip(labels, a.bundles)}
     conds = tuple(known[c] for c in a.conditions) or stress.CONDITIONS
     table = stress.run(bundles, a.episodes, a.out, conditions=conds, seed=a.seed, max_steps=a.max_steps)
     print(stress.markdown(table))
@@ -730,13 +720,8 @@ def cmd_deploy_eval(a: DeployEval) -> int:
     from hybrid_assembly.deployment import bundle, deploy
 
     if a.episodes < 1:
-        print("error: --episodes must be >= 1", file=sys.stderr)
-        return 2
-    try:
-        b = bundle.load(a.bundle).with_world(_assignments(a.set))
-    except (bundle.BundleError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        raise ValueError("--episodes must be >= 1")
+    b = bundle.load(a.bundle).with_world(_assignments(a.set))
     rows, summary = deploy.sim_to_sim(b, a.episodes, a.seed)
     a.out.mkdir(parents=True, exist_ok=True)
     with open(a.out / "sim_to_sim.csv", "w", newline="") as f:
@@ -783,25 +768,21 @@ def cmd_train(a: Train) -> int:
     from hybrid_assembly.learning import loggers, runs, train
 
     wb = loggers.WandbSettings(project=a.wandb_project, mode=a.wandb_mode) if a.wandb else None
-    try:
-        if a.resume is not None:
-            if (_train_overrides(a) or a.preset != "cpu" or a.out != pathlib.Path("runs/train")
-                    or a.task != "l_insertion" or a.uncertainty != "robust"):
-                raise SystemExit("error: --resume continues a run with its own config.json; pass no other flags "
-                                 "(but --wandb)")
-            res = runs.resume(a.resume, wandb=wb)
-        else:
-            cfg = train.make_config(a.preset, _train_overrides(a), task=a.task, uncertainty=a.uncertainty)
-            init = None
-            if cfg.init_policy is not None:  # another task's policy is accepted here, as an initialisation
-                try:
-                    init = bundle.load(cfg.init_policy).policy
-                except (bundle.BundleError, FileNotFoundError) as e:
-                    raise runs.RunError(f"init_policy: {e}") from None
-            res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv}, wandb=wb, init_policy=init)
-    except runs.RunError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if a.resume is not None:
+        if (_train_overrides(a) or a.preset != "cpu" or a.out != pathlib.Path("runs/train")
+                or a.task != "l_insertion" or a.uncertainty != "robust"):
+            raise ValueError("--resume continues a run with its own config.json; pass no other flags "
+                             "(but --wandb)")
+        res = runs.resume(a.resume, wandb=wb)
+    else:
+        cfg = train.make_config(a.preset, _train_overrides(a), task=a.task, uncertainty=a.uncertainty)
+        init = None
+        if cfg.init_policy is not None:  # another task's policy is accepted here, as an initialisation
+            try:
+                init = bundle.load(cfg.init_policy).policy
+            except (bundle.BundleError, FileNotFoundError) as e:
+                raise runs.RunError(f"init_policy: {e}") from None
+        res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv}, wandb=wb, init_policy=init)
     if res.finished and a.export:
         bundle.export_run(res.run_dir)
     return 0
@@ -809,13 +790,8 @@ def cmd_train(a: Train) -> int:
 
 def cmd_export(a: Export) -> int:
     from hybrid_assembly.deployment import bundle
-    from hybrid_assembly.learning import runs
 
-    try:
-        bundle.export_run(a.run, a.out, a.seed, epoch=a.epoch)
-    except (runs.RunError, bundle.BundleError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    bundle.export_run(a.run, a.out, a.seed, epoch=a.epoch)
     return 0
 
 
@@ -871,7 +847,7 @@ def cmd_demos_generate(a: DemosGenerate) -> int:
     from hybrid_assembly.imitation import demos, demos_io
 
     if a.n < 1 or not 0 <= a.n_validation < a.n:
-        raise SystemExit("error: need n >= 1 and 0 <= n-validation < n")
+        raise ValueError("need n >= 1 and 0 <= n-validation < n")
     cfg = demos.DemoGenConfig(n_demos=a.n, n_validation=a.n_validation, source=a.source)
     print(f"generating {a.n} {a.source} demonstrations of {a.task} (seed {a.seed}) ...", flush=True)
     ds = demos.generate(a.seed, cfg, task=a.task)
@@ -1007,13 +983,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run_command(fn, args) -> int:
-    """Run one command; bad input (impossible values, missing, unreadable or unwritable files)
-    ends in one line naming the problem and exit status 2, not a traceback."""
+    """Run one command. The CLI's one error path: a handler raises ``ValueError`` (or a
+    ``RunError``, a ``BundleError``, an ``OSError`` of a file) for bad input, and it ends here in
+    one line naming the problem and exit status 2, not a traceback. (A deployed episode that
+    fails on the robot is reported by its handler, exit 1.)"""
     from hybrid_assembly.learning.runs import RunError
 
     try:
         return fn(args)
-    except (ValueError, RunError) as e:
+    except (ValueError, RunError) as e:  # BundleError is a ValueError
         print(f"error: {e}", file=sys.stderr)
         return 2
     except OSError as e:

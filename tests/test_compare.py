@@ -47,12 +47,12 @@ def test_compare_pools_runs_with_one_label(tmp_path):
         learning_curves.compare_runs(tmp_path / "cmp2", [("scratch", tmp_path / "a"), ("scratch", tmp_path / "a")])
 
 
-def test_compare_refuses_bad_input(tmp_path):
+def test_compare_refuses_bad_input(tmp_path, capsys):
     _fake_run(tmp_path / "a", [0], [0.5])
-    with pytest.raises(SystemExit, match="2 labels for 1 runs"):
-        cli.main(["experiment", "compare", "--runs", str(tmp_path / "a"), "--labels", "x", "y"])
-    with pytest.raises(SystemExit, match="holds no run"):
-        cli.main(["experiment", "compare", "--runs", str(tmp_path / "nothing")])
+    assert cli.main(["experiment", "compare", "--runs", str(tmp_path / "a"), "--labels", "x", "y"]) == 2
+    assert capsys.readouterr().err.strip() == "error: 2 labels for 1 runs"
+    assert cli.main(["experiment", "compare", "--runs", str(tmp_path / "nothing")]) == 2
+    assert "holds no run" in capsys.readouterr().err
 
 
 def test_bench_plot_draws_series_from_a_results_file(tmp_path):
