@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hybrid_assembly import configs
+from hybrid_assembly.envs.l_insertion import env as env_lib
 from hybrid_assembly.experiments import baselines
 from hybrid_assembly.learning import train
 from hybrid_assembly.robot import action_spaces
@@ -87,12 +88,13 @@ class LipRule:
         return cls(**kw)
 
     def held(self, obs: jax.Array, step: jax.Array, env_cfg) -> jax.Array:
-        """Per env: is the part held on the lip? ``obs`` [B, obs]: the env's layout (module doc
-        of ``envs/l_insertion/env.py``: 6:12 wrench / f_max, 12:18 twist / obs_vel_scale,
-        18:24 pose relative to the goal / p_max)."""
-        rel_z = obs[:, 20] * env_cfg.reward.p_max[2] * 1e3
-        speed = jnp.linalg.norm(obs[:, 12:15] * jnp.asarray(env_cfg.obs_vel_scale[:3]), axis=1) * 1e3
-        f_z = obs[:, 8] * env_cfg.reward.f_max[2]
+        """Per env: is the part held on the lip? ``obs`` [B, obs], laid out as
+        :data:`~hybrid_assembly.envs.l_insertion.env.OBS_BLOCKS` (each block scaled as the env's
+        ``observe`` scales it)."""
+        blk = env_lib.OBS_BLOCKS
+        rel_z = obs[:, blk["goal_pose"]][:, 2] * env_cfg.reward.p_max[2] * 1e3
+        speed = jnp.linalg.norm(obs[:, blk["twist"]][:, :3] * jnp.asarray(env_cfg.obs_vel_scale[:3]), axis=1) * 1e3
+        f_z = obs[:, blk["wrench"]][:, 2] * env_cfg.reward.f_max[2]
         return (rel_z > self.zmin) & (speed < self.vmax) & (f_z < self.fz) & (step > self.after)
 
     def act(self, a0: jax.Array, obs: jax.Array, step: jax.Array, env_cfg) -> jax.Array:

@@ -51,15 +51,17 @@ def test_lip_rule_pushes_only_a_part_held_on_the_lip():
     import pytest
 
     from hybrid_assembly import envs
+    from hybrid_assembly.envs.l_insertion import env as env_lib
 
     env_cfg = envs.default_config("l_insertion", "robust")
     rule = cb.LipRule()
     obs = np.zeros((4, 39), np.float32)
     # env 0: 2.4 mm above the goal, still, pressing 7 N down (the -x jam); env 1: the same but
     # moving at 5 mm/s (on its way); env 2: resting at the goal's height; env 3: held, but early.
-    obs[:, 20] = [2.4e-3 / env_cfg.reward.p_max[2]] * 2 + [0.0, 2.4e-3 / env_cfg.reward.p_max[2]]
-    obs[1, 12] = 5e-3 / env_cfg.obs_vel_scale[0]
-    obs[:, 8] = -7.0 / env_cfg.reward.f_max[2]
+    blk = env_lib.OBS_BLOCKS
+    obs[:, blk["goal_pose"].start + 2] = [2.4e-3 / env_cfg.reward.p_max[2]] * 2 + [0.0, 2.4e-3 / env_cfg.reward.p_max[2]]
+    obs[1, blk["twist"].start] = 5e-3 / env_cfg.obs_vel_scale[0]
+    obs[:, blk["wrench"].start + 2] = -7.0 / env_cfg.reward.f_max[2]
     step = jnp.asarray([300, 300, 300, 50])
     a0 = jnp.zeros((4, 14))
     held = np.asarray(rule.held(jnp.asarray(obs), step, env_cfg))

@@ -281,6 +281,11 @@ class TickOutput:
 Retarget = Callable[[LInsertionState, jnp.ndarray], jnp.ndarray]
 """``retarget(pipeline_state, p) -> p_l``: a trajectory level's rule for the next tracking target."""
 
+OBS_BLOCKS = {"pose_error": slice(0, 6), "wrench": slice(6, 12), "twist": slice(12, 18),
+              "goal_pose": slice(18, 24), "phase": slice(24, 25)}
+"""Where each block of the observation sits (the module doc's table; the last action follows
+``phase``), for code that reads an observation by name rather than by index."""
+
 METRIC_KEYS = ("r_pose", "r_force", "r_gamma", "r_motion", "success", "force_violation", "ik_fail", "jvel_limited",
                "peak_force", "pos_error", "rot_error", "nan")
 FAULT_METRIC_KEYS = ("sensor_code", "sensor_stop")
@@ -527,14 +532,14 @@ class LInsertion(brax_base.Env):
         step count and the last action. Training and the deployment wrapper both call it."""
         cfg = self._config
         p_max = jnp.asarray(cfg.reward.p_max)
-        obs = jnp.concatenate([
-            spatial.pose_error(target, p) / p_max,
-            wrench / jnp.asarray(cfg.reward.f_max),
-            p_dot / jnp.asarray(cfg.obs_vel_scale),
-            spatial.pose_error(p, jnp.zeros(6)) / p_max,
-            jnp.asarray(step, jnp.float32)[None] / cfg.episode_length,
-            last_action if cfg.obs_last_action else jnp.zeros((0,), jnp.float32),
-        ])
+        blocks = {"pose_error": spatial.pose_error(target, p) / p_max,
+                  "wrench": wrench / jnp.asarray(cfg.reward.f_max),
+                  "twist": p_dot / jnp.asarray(cfg.obs_vel_scale),
+                  "goal_pose": spatial.pose_error(p, jnp.zeros(6)) / p_max,
+                  "phase": jnp.asarray(step, jnp.float32)[None] / cfg.episode_length}
+        assert all(blocks[k].shape[-1] == sl.stop - sl.start for k, sl in OBS_BLOCKS.items())  # trace time
+        obs = jnp.concatenate([blocks[k] for k in OBS_BLOCKS]
+                              + [last_action if cfg.obs_last_action else jnp.zeros((0,), jnp.float32)])
         return jnp.nan_to_num(obs, nan=0.0, posinf=10.0, neginf=-10.0)
 
     def control_tick(self, kin, raw_wrench, tick: TickState, gains, target, calib: SensorCalibration,
