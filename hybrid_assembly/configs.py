@@ -4,6 +4,10 @@ Every run writes its resolved config as JSON (:func:`to_dict`); :func:`from_dict
 the exact dataclass (nested dataclasses and tuples included) and refuses unknown fields, and
 :func:`override` sets fields by dotted path (``"env.scene.clearance"``, ``"sac.actor_lr"``),
 which is what ``--set`` and the sweep grid use.
+
+A field that holds one of several dataclasses (an env config's scene: each task has its own)
+is annotated ``Annotated[Protocol, Tagged(key, classes)]``: :func:`to_dict` writes the value's
+tag beside its fields and :func:`from_dict` builds the class the tag names (:class:`Tagged`).
 """
 
 from __future__ import annotations
@@ -11,21 +15,84 @@ from __future__ import annotations
 import dataclasses
 import json
 import typing
+from collections.abc import Callable
 from typing import Any
 
 
+@dataclasses.dataclass(frozen=True)
+class Tagged:
+    """Annotation of a field that holds one of several dataclasses, told apart in JSON by a tag
+    (``scene: Annotated[Scene, Tagged("task", scene_classes)]``).
+
+    ``classes()`` maps each tag to its class (called when a dict is read, so classes may
+    register after the field is declared); a class's tag is its class attribute ``key``.
+    :func:`to_dict` writes ``{key: tag, **fields}``; :func:`from_dict` builds ``classes()[tag]``
+    from the other entries. A dict without the tag (written before there were tags) is read
+    as the first class, in ``classes()``'s order, whose fields accept it."""
+
+    key: str
+    classes: Callable[[], dict[str, type]]
+
+    def tag_of(self, value: Any) -> str:
+        return getattr(type(value), self.key)
+
+    def read(self, value: dict, where: str) -> Any:
+        """The dataclass a dict written by :func:`to_dict` (tagged or not) describes; a dict
+        that no class accepts is returned as it is (the caller reports the type mismatch)."""
+        classes = self.classes()
+        if self.key in value:
+            tag = value[self.key]
+            if tag not in classes:
+                raise ValueError(f"{where}: unknown {self.key} {tag!r}; registered: {sorted(classes)}")
+            return from_dict(classes[tag], {k: v for k, v in value.items() if k != self.key}, where)
+        for cls in classes.values():  # untagged (older JSON): the first class that accepts the fields
+            try:
+                return from_dict(cls, value, where)
+            except (TypeError, ValueError):
+                continue
+        return value
+
+
+def _tag_of_hint(tp) -> Tagged | None:
+    """The :class:`Tagged` annotation of a field type, if any."""
+    if typing.get_origin(tp) is typing.Annotated:
+        return next((m for m in tp.__metadata__ if isinstance(m, Tagged)), None)
+    return None
+
+
 def to_dict(cfg: Any) -> dict:
-    """Plain-JSON dict of a (nested) dataclass config."""
-    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+    """Plain-JSON dict of a (nested) dataclass config (with the tag of every :class:`Tagged` field)."""
+    return json.loads(json.dumps(_with_tags(cfg, dataclasses.asdict(cfg)), default=str))
+
+
+def _with_tags(obj: Any, d: dict) -> dict:
+    """``d`` (``dataclasses.asdict(obj)``) with each :class:`Tagged` field's tag written first among its fields."""
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            sub = _with_tags(v, d[f.name])
+            tag = _tag_of_hint(hints[f.name])
+            if tag is not None:
+                if tag.key in sub:
+                    raise ValueError(f"{type(v).__name__} has a field named {tag.key!r}, the key of its tag")
+                sub = {tag.key: tag.tag_of(v), **sub}
+            d[f.name] = sub
+    return d
 
 
 def _hints(cls) -> dict:
-    return typing.get_type_hints(cls)
+    return typing.get_type_hints(cls, include_extras=True)
 
 
 def _coerce(tp, value, where: str):
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
+    if origin is typing.Annotated:
+        tag = _tag_of_hint(tp)
+        if tag is not None:
+            return tag.read(value, where) if isinstance(value, dict) else value
+        return _coerce(args[0], value, where)
     if dataclasses.is_dataclass(tp) and isinstance(value, dict):
         return from_dict(tp, value, where)
     if origin in (typing.Union, getattr(__import__("types"), "UnionType", typing.Union)):
@@ -51,6 +118,8 @@ def _coerce(tp, value, where: str):
 def type_name(tp) -> str:
     """A readable name of a field type (``float``, ``tuple[float, ...]``, ``int | None``)."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is typing.Annotated:
+        return type_name(args[0])
     if origin in (typing.Union, getattr(__import__("types"), "UnionType", typing.Union)):
         return " | ".join(type_name(a) for a in args)
     if origin is typing.Literal:
@@ -69,6 +138,11 @@ def conforms(tp, value) -> bool:
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if tp is typing.Any:
         return True
+    if origin is typing.Annotated:
+        tag = _tag_of_hint(tp)
+        if tag is not None:
+            return isinstance(value, tuple(tag.classes().values()))
+        return conforms(args[0], value)
     if origin in (typing.Union, getattr(__import__("types"), "UnionType", typing.Union)):
         return any(conforms(a, value) for a in args)
     if origin is typing.Literal:
