@@ -12,14 +12,16 @@ else is the same for every task and built here: the arm and its servos
 Only the listed pairs collide (MJX collides boxes reliably; cylinders against boxes it does
 not): every other geom has ``contype = conaffinity = 0``.
 
-A scene config implements :class:`Scene`; the env only calls :meth:`Scene.xml`.
+A scene config implements :class:`Scene`: the insertion env builds its model from
+:meth:`Scene.xml` and nothing else task-specific; :func:`model_digest` identifies the model
+(bundles record it, deployment checks it).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import mujoco
 import numpy as np
@@ -73,20 +75,44 @@ class CellConfig:
 
 
 class Scene(Protocol):
-    """What a task's scene config provides (see ``envs/l_insertion/scene.py``)."""
+    """What a task's scene config provides (e.g. ``envs/hdmi/scene.py``): a frozen dataclass,
+    in practice a :class:`CellConfig` extended with the task's geometry (configs write it to
+    JSON and read it back; the cell uncertainty rebuilds it with another ``clearance``)."""
 
-    task: str
+    task: ClassVar[str]
+    """The task's registered name, its tag in JSON (:data:`hybrid_assembly.envs.TASKS`)."""
     clearance: float
+    """Total clearance of the fit [m] (the fixture's boxes are linear in it:
+    :class:`hybrid_assembly.envs.uncertainty.CellModel`)."""
     friction: float
+    """Sliding friction of the part-fixture pairs."""
     timestep: float
+    """Physics step [s] (the controller ticks once per step)."""
 
-    def xml(self) -> str: ...
+    def xml(self) -> str:
+        """The whole cell as MJCF (:func:`cell_xml`): what the env builds its model from."""
+        ...
 
-    def part_boxes(self) -> Boxes: ...
+    def part_boxes(self) -> Boxes:
+        """The part's boxes in the part frame."""
+        ...
 
-    def fixture_boxes(self) -> Boxes: ...
+    def fixture_boxes(self) -> Boxes:
+        """The fixture's boxes in the task frame."""
+        ...
 
-    def seated_clearances(self) -> dict[str, float]: ...
+    def seated_clearances(self) -> dict[str, float]:
+        """Gaps between the seated part and the faces that locate it [m]."""
+        ...
+
+    def insertion_waypoints(self) -> tuple[tuple[float, float, float], ...]:
+        """(x, z, theta) waypoints of the scripted insertion after the start pose
+        (:mod:`hybrid_assembly.sim.scripted`, the demonstrations)."""
+        ...
+
+    def segment_speeds(self) -> tuple[float, ...]:
+        """Cartesian speed along each segment of :meth:`insertion_waypoints` [m/s]."""
+        ...
 
 
 def box_xml(name: str, lo, hi, rgba: str, cls: str = "fixture") -> str:

@@ -17,7 +17,7 @@ every ``reset`` draws one :class:`CellDraw` from it, uniformly:
 * the **servo stiffness**: the joints' position-servo ``kp`` scaled (the arm follows its
   targets more or less tightly than modelled).
 
-The first two live in the episode's :class:`~hybrid_assembly.envs.l_insertion.env.SensorCalibration`
+The first two live in the episode's :class:`~hybrid_assembly.envs.insertion.SensorCalibration`
 (what the robot believes), the rest in the episode's model: :class:`CellModel` builds the MJX
 model of a draw from the env's own (``sys.tree_replace`` of the fields that vary, so a batch
 of episodes steps a batch of models under ``vmap``, as Brax's domain randomisation does). A

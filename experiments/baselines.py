@@ -105,13 +105,13 @@ def run_oracle(cfg: train.TrainConfig, actions: dict | None = None, starts: int 
     stay unknown to it. The starts and cells are the trainer's evaluation ones, as for
     :func:`run`: if this path does not seat nearly everywhere, the distribution asks for
     more than a policy can feel."""
-    from hybrid_assembly.envs.l_insertion import env as env_lib
+    from hybrid_assembly.envs import insertion as env_lib
 
     from hybrid_assembly import envs
     from hybrid_assembly.sim import scripted
 
     actions = ORACLE_ACTIONS if actions is None else actions
-    env = envs.load("l_insertion", config=cfg.env)
+    env = envs.load(cfg.env.task, config=cfg.env)
     keys = train.eval_keys(cfg.seed, starts)
     state0 = jax.jit(jax.vmap(env.reset))(keys)
     p0 = jax.vmap(lambda st: env_lib.measure_state(env, st).p)(state0)

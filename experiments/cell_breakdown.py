@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hybrid_assembly import configs
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.experiments import baselines
 from hybrid_assembly.learning import train
 from hybrid_assembly.robot import action_spaces
@@ -89,7 +89,7 @@ class LipRule:
 
     def held(self, obs: jax.Array, step: jax.Array, env_cfg) -> jax.Array:
         """Per env: is the part held on the lip? ``obs`` [B, obs], laid out as
-        :data:`~hybrid_assembly.envs.l_insertion.env.OBS_BLOCKS` (each block scaled as the env's
+        :data:`~hybrid_assembly.envs.insertion.OBS_BLOCKS` (each block scaled as the env's
         ``observe`` scales it)."""
         blk = env_lib.OBS_BLOCKS
         rel_z = obs[:, blk["goal_pose"]][:, 2] * env_cfg.reward.p_max[2] * 1e3

@@ -43,11 +43,12 @@ _xla.apply()
 
 Assignments = Annotated[tuple[tuple[str, ...], ...], tyro.conf.UseAppendAction]
 
+from hybrid_assembly import envs  # noqa: E402  (the registered tasks' names)
 from hybrid_assembly.imitation.guidance import FRAMEWORKS  # noqa: E402  (the frameworks table's names)
 from hybrid_assembly.imitation.relabel import METHODS  # noqa: E402
 
 Framework = Literal[FRAMEWORKS]  # type: ignore[valid-type]
-Task = Literal["l_insertion", "condenser", "hdmi"]  # envs.names(); tests/test_tasks.py keeps them equal
+Task = Literal[tuple(envs.names())]  # type: ignore[valid-type]
 SkillMethod = Literal[METHODS]  # type: ignore[valid-type]
 """``--set`` takes FIELD=VALUE pairs and may be repeated: ``--set a=1 b=2 --set c=3``."""
 
@@ -671,7 +672,7 @@ def cmd_deploy_run(a: DeployRun) -> int:
         b = bundle.load(a.bundle).with_world(_assignments(a.set))
         fixture = robots.FixtureCalibration.load(a.fixture) if a.fixture is not None else None
         robot = robots.URRtdeRobot(a.host) if a.robot == "ur-rtde" else None
-        task = a.task or type(b.env_config.scene).task  # --compare must be a policy of the same task
+        task = a.task or b.env_config.task  # --compare must be a policy of the same task
         dep = deploy.Deployer(b, robot, deploy.DeployConfig(fixture=fixture, task=task))
         compare = deploy.Deployer(bundle.load(a.compare), config=dep.config) if a.compare is not None else None
     except RuntimeError as e:  # ur-rtde missing or the robot unreachable: a setup error, before any motion

@@ -51,7 +51,7 @@ def test_lip_rule_pushes_only_a_part_held_on_the_lip():
     import pytest
 
     from hybrid_assembly import envs
-    from hybrid_assembly.envs.l_insertion import env as env_lib
+    from hybrid_assembly.envs import insertion as env_lib
 
     env_cfg = envs.default_config("l_insertion", "robust")
     rule = cb.LipRule()

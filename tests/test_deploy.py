@@ -6,7 +6,7 @@ import json
 import jax
 import numpy as np
 import pytest
-from hybrid_assembly.envs import l_insertion
+from hybrid_assembly.envs import insertion
 
 from hybrid_assembly import cli, envs
 from hybrid_assembly.deployment import bundle, deploy, reports, robots
@@ -41,7 +41,7 @@ def test_parity_with_the_mjx_env(tiny_bundle, deployer):
     # Tolerances: MJX computes in float32, the wrapper's native MuJoCo kinematics in float64; the
     # skill network amplifies pose differences (its y/phi/psi inputs are scaled by 1/1e-3).
     ps0 = s0.pipeline_state
-    p0 = l_insertion.measure_state(genv.unwrapped, s0).p
+    p0 = insertion.measure_state(genv.unwrapped, s0).p
     np.testing.assert_allclose(log.pose[0], p0, atol=1e-6)  # m / rad
     np.testing.assert_allclose(log.target[0], ps0.target, atol=2e-5)
     np.testing.assert_allclose(log.obs[0], s0.obs, atol=1e-3)
@@ -295,7 +295,7 @@ def test_fixture_calibration(tiny_bundle, tmp_path):
     np.testing.assert_allclose(pos[1] - pos[0], [0.004, 0, 0], atol=1e-6)
     # ... and in the shifted task frame the robot measures the part at the start pose itself.
     kin = dep._kinematics(q_shift, q_shift, np.zeros(6))
-    meas = dep.env.measure(kin, np.zeros(6), l_insertion.SensorCalibration.zeroed())
+    meas = dep.env.measure(kin, np.zeros(6), insertion.SensorCalibration.zeroed())
     np.testing.assert_allclose(np.asarray(meas.p), p0, atol=1e-5)
     # Files: quaternion or rpy; errors say what is wrong.
     f = tmp_path / "fixture.json"
@@ -468,7 +468,7 @@ def test_deploy_stress_conditions_change_the_world_not_the_belief(tiny_bundle, t
     assert not np.allclose(tight.geom_size, nominal.geom_size) or not np.allclose(tight.geom_pos, nominal.geom_pos)
     # Half the bundle's own clearance (not a fixed 0.5 mm): the model of that scene exactly.
     half = dataclasses.replace(b.env_config.scene, clearance=b.env_config.scene.clearance / 2)
-    want = l_insertion.env.LInsertion(dataclasses.replace(b.env_config, scene=half)).mj_model
+    want = insertion.InsertionEnv(dataclasses.replace(b.env_config, scene=half)).mj_model
     np.testing.assert_allclose(tight.geom_size, want.geom_size)
     np.testing.assert_allclose(tight.geom_pos, want.geom_pos)
     drift = stress.world_for(b, conds["biased_sensor"])

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hybrid_assembly.envs.l_insertion import LInsertionConfig, measure_state, set_target
+from hybrid_assembly.envs.insertion import InsertionConfig, measure_state, set_target
 
 from hybrid_assembly import envs
 from hybrid_assembly.robot import action_spaces
@@ -15,7 +15,7 @@ from hybrid_assembly.sim import scripted
 
 def test_registry():
     assert "l_insertion" in envs.names()
-    assert isinstance(envs.default_config("l_insertion"), LInsertionConfig)
+    assert isinstance(envs.default_config("l_insertion"), InsertionConfig)
     with pytest.raises(ValueError, match="registered"):
         envs.load("peg_in_hole")
 
@@ -169,7 +169,7 @@ def test_tick_profile_stand_ins_remove_only_their_part():
     env = envs.load("l_insertion")  # with sensor noise
     import mujoco
     import numpy as np
-    from hybrid_assembly.envs.l_insertion import env as env_lib
+    from hybrid_assembly.envs import insertion as env_lib
 
     from hybrid_assembly.robot import action_spaces, ur3e
     from hybrid_assembly.sim import tick_profile
@@ -209,21 +209,21 @@ def test_the_terminal_rule_is_the_envs_and_only_the_time_limit_truncates():
     what training's discount reads and what the Brax wrappers' truncation complements."""
     from types import SimpleNamespace
 
-    from hybrid_assembly.envs.l_insertion import env as env_lib
+    from hybrid_assembly.envs import insertion as env_lib
 
     f = np.array
     # seated, force stop, sensor stop, non-finite, and a time limit with nothing else
     m = {"success": f([1.0, 0, 0, 0, 0]), "nan": f([0.0, 0, 0, 1, 0]), "sensor_stop": f([0.0, 0, 1, 0, 0])}
     state = SimpleNamespace(metrics=m, pipeline_state=SimpleNamespace(tick=SimpleNamespace(stopped=f([0, 1, 0, 0, 0], bool))))
-    np.testing.assert_array_equal(np.asarray(env_lib.LInsertion.terminal(state)), [True, True, True, True, False])
+    np.testing.assert_array_equal(np.asarray(env_lib.InsertionEnv.terminal(state)), [True, True, True, True, False])
     # Without sensor faults there is no sensor_stop metric: the rule reads it as never.
     del m["sensor_stop"]
-    np.testing.assert_array_equal(np.asarray(env_lib.LInsertion.terminal(state)), [True, True, False, True, False])
+    np.testing.assert_array_equal(np.asarray(env_lib.InsertionEnv.terminal(state)), [True, True, False, True, False])
     np.testing.assert_array_equal(np.asarray(env_lib.terminal_rule(f([0, 0]), f([0, 0]), f([0, 1]), f([0, 0]))), [0, 1])
 
 
 def test_seated_is_the_goal_tolerance_on_the_true_pose(env):
-    """``LInsertion.seated``: the success criterion the step and the deployed episode share."""
+    """``InsertionEnv.seated``: the success criterion the step and the deployed episode share."""
     tol_p, tol_r = env.config.goal_tol_pos, env.config.goal_tol_rot
     ok, pe, re = env.seated(jnp.zeros(6))
     assert bool(ok) and float(pe) == 0.0 and float(re) == 0.0

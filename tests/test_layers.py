@@ -3,12 +3,17 @@ from its own layer or the layers below, and the import graph has no cycles.
 
     0 infrastructure   hybrid_assembly/{__init__, paths, _xla, compat, configs}.py
     1 robot            hybrid_assembly/robot/   arm, controller, fail-safe, action spaces, reward
-    2 task             envs/                    the MJX envs (installed as hybrid_assembly.envs)
+    2 task             envs/                    the MJX envs (installed as hybrid_assembly.envs): the
+                                                registry, the task-neutral insertion env, cell and
+                                                uncertainty, and one folder per task
     3 sim              hybrid_assembly/sim/     rollout, scripted paths, env tools, steps/s bench
     4 imitation        hybrid_assembly/imitation/  demos, relabeling, skill, hierarchy, guidance
     5 learning         hybrid_assembly/learning/   SAC, policy, trainer, runs, sweeps, loggers
     6 deployment       hybrid_assembly/deployment/ bundles, the CPU deployment wrapper
     7 applications     hybrid_assembly/cli.py, experiments/
+
+Within the task layer, the shared modules import no task folder and no task folder imports
+another: a task is its folder plus its entry in the registry (``envs.TASKS``).
 """
 
 import ast
@@ -98,3 +103,19 @@ def test_the_import_graph_has_no_cycles():
     for m in sorted(deps):
         if m not in state:
             visit(m)
+
+
+def test_the_shared_env_modules_know_no_task_and_tasks_know_no_other_task():
+    graph = _graph()
+    tasks = sorted(p.parent.name for p in (ROOT / "envs").glob("*/__init__.py"))
+    assert {"l_insertion", "condenser", "hdmi"} <= set(tasks)
+
+    def task_of(m):
+        return next((t for t in tasks if m == f"hybrid_assembly.envs.{t}" or m.startswith(f"hybrid_assembly.envs.{t}.")), None)
+
+    shared = [m for m in graph if m.startswith("hybrid_assembly.envs.") and task_of(m) is None]
+    assert {"hybrid_assembly.envs.insertion", "hybrid_assembly.envs.cell", "hybrid_assembly.envs.uncertainty"} <= set(shared)
+    bad = [f"{m} imports {i}" for m in shared for i in graph[m] if task_of(i) is not None]
+    bad += [f"{m} imports {i}" for m in graph if task_of(m) is not None for i in graph[m]
+            if task_of(i) not in (None, task_of(m))]
+    assert not bad, "\n".join(bad)

@@ -18,11 +18,11 @@ def test_only_the_project_namespace_is_installed():
 
 
 def test_envs_and_experiments_import_under_the_namespace():
-    from hybrid_assembly.envs.l_insertion import env as env_lib
+    from hybrid_assembly.envs import insertion as env_lib
     from hybrid_assembly.experiments import baselines
 
     from hybrid_assembly import envs
 
     assert envs.names() == ["condenser", "hdmi", "l_insertion"]
-    assert env_lib.__name__ == "hybrid_assembly.envs.l_insertion.env"
+    assert env_lib.__name__ == "hybrid_assembly.envs.insertion"
     assert pathlib.Path(baselines.__file__).resolve().parent == ROOT / "experiments"

@@ -9,7 +9,7 @@ import pytest
 from hybrid_assembly.envs import cell
 from hybrid_assembly.envs.condenser.scene import CondenserScene
 from hybrid_assembly.envs.hdmi.scene import HDMIScene
-from hybrid_assembly.envs.l_insertion import LInsertionConfig, measure_state
+from hybrid_assembly.envs.insertion import InsertionConfig, measure_state
 from hybrid_assembly.envs.l_insertion import scene as l_scene
 
 from hybrid_assembly import configs, envs
@@ -38,14 +38,45 @@ def test_the_registry_builds_every_task_on_the_same_robot():
 @pytest.mark.parametrize("name", ["l_insertion", *NEW_TASKS])
 def test_a_task_config_round_trips_through_json_to_its_own_scene(name):
     cfg = envs.default_config(name)
-    back = configs.from_dict(LInsertionConfig, configs.to_dict(cfg))
+    d = configs.to_dict(cfg)
+    assert d["scene"]["task"] == name == cfg.task  # the scene's tag picks its class when read back
+    back = configs.from_dict(InsertionConfig, d)
     assert back == cfg and type(back.scene) is type(cfg.scene)
+    # JSON of older versions has no tag: the scene class is inferred from its fields.
+    del d["scene"]["task"]
+    old = configs.from_dict(InsertionConfig, d)
+    assert old == cfg and type(old.scene) is type(cfg.scene)
     # Dotted-path overrides reach the task's own fields.
     field = {"l_insertion": "scene.ridge_height", "condenser": "scene.pin_height", "hdmi": "scene.obstacle_gap"}[name]
     env = envs.load(name, config_overrides={field: 0.001, "scene.clearance": 0.0003})
     assert configs.field_paths(env.config)[field] == 0.001 and env.config.scene.clearance == 0.0003
     with pytest.raises(ValueError, match="unknown config field"):
         envs.load(name, config_overrides={"scene.no_such_field": 1})
+
+
+def test_a_new_task_is_a_scene_and_a_registry_entry(monkeypatch):
+    """A fourth task needs no shared file changed: its scene class and default config, registered,
+    load, and its JSON reads back as its own scene by the tag, even where its fields are the L's."""
+    import dataclasses
+    from typing import ClassVar
+
+    @dataclasses.dataclass(frozen=True)
+    class DeepL(l_scene.SceneConfig):
+        task: ClassVar[str] = "deep_l"
+        ridge_height: float = 0.003
+
+    task = envs.Task(name="deep_l", scene=DeepL, default_config=lambda: InsertionConfig(scene=DeepL()))
+    monkeypatch.setattr(envs, "_REGISTRY", dict(envs._REGISTRY))
+    envs.register(task)
+    env = envs.load("deep_l", config_overrides={"action_space": "P-9"})
+    assert env.config.task == "deep_l" and env.config.scene.ridge_height == 0.003
+    assert env.mj_model.nq == 6 and envs.get_uncertainty("deep_l") == envs.get_uncertainty("deep_l", "nominal")
+    back = configs.from_dict(InsertionConfig, configs.to_dict(env.config))
+    assert type(back.scene) is DeepL and back == env.config
+    with pytest.raises(ValueError, match="already registered"):
+        envs.register(task)
+    with pytest.raises(ValueError, match="tagged 'deep_l'"):
+        envs.register(dataclasses.replace(task, name="other"))
 
 
 def test_task_specific_settings():

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hybrid_assembly import configs
+from hybrid_assembly import configs, envs
 from hybrid_assembly.deployment import bundle
 from hybrid_assembly.imitation import guidance, skill
 from hybrid_assembly.learning import policy as policy_lib
@@ -66,6 +66,17 @@ def test_config_round_trip_and_overrides():
         train.make_config("gpu", {"n_step": 5})
     with pytest.raises(ValueError, match="group of fields"):
         configs.override(cfg, {"sac": 1})
+
+
+def test_a_checkpoint_config_without_the_scene_tag_resumes():
+    """Run folders written before scenes carried their task tag: the checkpoint's stored config
+    reads back as the config that config.json holds (so a resume accepts it), for every task."""
+    for task in envs.names():
+        cfg = train.make_config("tiny", task=task)
+        old = configs.to_dict(cfg)
+        assert old["env"]["scene"].pop("task") == task  # the form older versions wrote
+        assert runs.as_written(old) == configs.to_dict(cfg)
+        assert configs.from_dict(train.TrainConfig, old) == cfg
 
 
 def test_guided_env_targets(full_run):

@@ -85,14 +85,14 @@ def test_every_episode_draws_its_own_cell_and_the_privileged_vector_reads_it():
     np.testing.assert_allclose(priv[:, 0], np.asarray(ps.calib.fixture[:, 0]) / 0.002, rtol=1e-5)
     np.testing.assert_allclose(priv[:, 9], (np.asarray(ps.cell.clearance) - 0.0008) / 0.0002, rtol=1e-4, atol=1e-5)
     # Old configs (separate bias and fixture ranges) read back into the uncertainty.
-    from hybrid_assembly.envs.l_insertion import LInsertionConfig
+    from hybrid_assembly.envs.insertion import InsertionConfig
 
     from hybrid_assembly import configs
 
     old = configs.to_dict(envs.default_config("l_insertion"))
     del old["uncertainty"]
     old.update(ft_bias_range=[0.5, 0.02], fixture_error_range=[0.001, 0.01])
-    cfg = configs.from_dict(LInsertionConfig, old)
+    cfg = configs.from_dict(InsertionConfig, old)
     assert cfg.uncertainty == unc.Uncertainty(fixture_xy=(0.001, 0.001), fixture_yaw=0.01, ft_bias=(0.5, 0.02))
     with pytest.raises(ValueError, match="range"):
         unc.Uncertainty(friction_range=(0.5, 0.2))

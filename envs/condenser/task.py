@@ -1,14 +1,13 @@
-"""The condenser task's env: the insertion env of :mod:`hybrid_assembly.envs.l_insertion` (same
+"""The condenser task's env: the insertion env of :mod:`hybrid_assembly.envs.insertion` (same
 UR3e, controller, fail-safe, reward and observation) on the condenser cell, with its own start
 distribution."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
+from hybrid_assembly.envs import Task
 from hybrid_assembly.envs.condenser.scene import CondenserScene
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.insertion import InsertionConfig
 from hybrid_assembly.envs.uncertainty import Uncertainty
 
 ROBUST = Uncertainty(
@@ -18,17 +17,16 @@ ROBUST = Uncertainty(
 """The task's real-cell uncertainty (training's default): ranges and reasons in ``docs/uncertainty.md``."""
 
 
-def default_config() -> env_lib.LInsertionConfig:
+def default_config() -> InsertionConfig:
     """The condenser setting: starts tilted above the rear floor as the L's (x -12 +- 10 mm,
     z 40 +- 10 mm, theta 0.12 +- 6 deg), home within the L's tolerance (1 mm / 0.02 rad),
     f_g = 0."""
-    return env_lib.LInsertionConfig(
+    return InsertionConfig(
         scene=CondenserScene(),
         start_pose=(-0.012, 0.0, 0.040, 0.0, 0.12, 0.0),
         start_range=(0.010, 0.0, 0.010, 0.0, float(np.deg2rad(6.0)), 0.0),
     )
 
 
-def make(config: env_lib.LInsertionConfig | None = None, config_overrides: dict[str, Any] | None = None):
-    """The condenser env (``envs.load("condenser")``)."""
-    return env_lib.LInsertion(config or default_config(), config_overrides)
+TASK = Task(name="condenser", scene=CondenserScene, default_config=default_config, robust=ROBUST)
+"""The task as :mod:`hybrid_assembly.envs` registers it (``envs.load("condenser")``)."""

@@ -1,14 +1,13 @@
-"""The HDMI task's env: the insertion env of :mod:`hybrid_assembly.envs.l_insertion` (same UR3e,
+"""The HDMI task's env: the insertion env of :mod:`hybrid_assembly.envs.insertion` (same UR3e,
 controller, fail-safe, reward and observation) on the HDMI cell, with its own start
 distribution, tolerance and reference wrench."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
+from hybrid_assembly.envs import Task
 from hybrid_assembly.envs.hdmi.scene import HDMIScene
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs.insertion import InsertionConfig
 from hybrid_assembly.envs.uncertainty import Uncertainty
 
 F_PUSH = 10.0
@@ -22,11 +21,11 @@ ROBUST = Uncertainty(
 """The task's real-cell uncertainty (training's default): ranges and reasons in ``docs/uncertainty.md``."""
 
 
-def default_config() -> env_lib.LInsertionConfig:
+def default_config() -> InsertionConfig:
     """The HDMI setting: the plug starts behind the obstacle (x -22 +- 10 mm, z 45 +- 10 mm,
     theta +- 6 deg about upright), must be home within 0.5 mm / 0.02 rad, and pushes with
     f_g = 10 N down the insertion axis (the part's force on the port reads f_z < 0)."""
-    return env_lib.LInsertionConfig(
+    return InsertionConfig(
         scene=HDMIScene(),
         start_pose=(-0.022, 0.0, 0.045, 0.0, 0.0, 0.0),
         start_range=(0.010, 0.0, 0.010, 0.0, float(np.deg2rad(6.0)), 0.0),
@@ -35,6 +34,5 @@ def default_config() -> env_lib.LInsertionConfig:
     )
 
 
-def make(config: env_lib.LInsertionConfig | None = None, config_overrides: dict[str, Any] | None = None):
-    """The HDMI env (``envs.load("hdmi")``)."""
-    return env_lib.LInsertion(config or default_config(), config_overrides)
+TASK = Task(name="hdmi", scene=HDMIScene, default_config=default_config, robust=ROBUST)
+"""The task as :mod:`hybrid_assembly.envs` registers it (``envs.load("hdmi")``)."""

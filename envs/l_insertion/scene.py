@@ -161,7 +161,7 @@ def scene_xml(cfg: SceneConfig = SceneConfig()) -> str:
 
 
 def build_model(cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
-    """Compile a cell (any task's scene config)."""
+    """Compile the cell (:func:`hybrid_assembly.envs.cell.build_model` compiles any task's)."""
     return cell.build_model(cfg)
 
 
@@ -177,9 +177,3 @@ def seated_clearances(cfg: SceneConfig) -> dict[str, float]:
         "y_foot_to_side_pos": float(fb["fix_side_pos"][0][1] - foot_hi[1]),
         "y_foot_to_side_neg": float(foot_lo[1] - fb["fix_side_neg"][1][1]),
     }
-
-
-def model_digest(cfg) -> str:
-    """SHA-256 of the MJCF a scene config (any task's) builds: bundles record it and deployment
-    checks it."""
-    return cell.model_digest(cfg)

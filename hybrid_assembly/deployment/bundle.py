@@ -64,9 +64,9 @@ class Bundle:
 
     @property
     def env_config(self):
-        from hybrid_assembly.envs.l_insertion import env as env_lib
+        from hybrid_assembly.envs import insertion as env_lib
 
-        return configs.from_dict(env_lib.LInsertionConfig, self.meta["env"], "bundle.json:env")
+        return configs.from_dict(env_lib.InsertionConfig, self.meta["env"], "bundle.json:env")
 
     @property
     def world_config(self):
@@ -209,7 +209,7 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     (``train.eval_keys``), so the bundle's ``deploy eval`` starts (other keys) give an
     unbiased figure for the chosen policy.
     """
-    from hybrid_assembly.envs.l_insertion import scene as scene_lib
+    from hybrid_assembly.envs import cell
     from hybrid_assembly.learning import runs, train
 
     run_dir = pathlib.Path(run_dir)
@@ -264,7 +264,7 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     ev = next((r for r in evals if r["seed"] == seed), None)
     out = pathlib.Path(out) if out else run_dir / "bundle"
     write(out, env_config=cfg.env, framework=cfg.framework, subgoal_every=cfg.subgoal_every, policy=policy,
-          skill_policy=pol, reference=reference, lead=lead, model_sha256=scene_lib.model_digest(cfg.env.scene),
+          skill_policy=pol, reference=reference, lead=lead, model_sha256=cell.model_digest(cfg.env.scene),
           provenance={"run_dir": str(run_dir), "epoch": int(latest), "seed": seed,
                       "env_steps": env_steps, "train_command": run_meta.get("command", {}),
                       "train_config": configs.to_dict(cfg), "environment": run_meta.get("environment", {}),

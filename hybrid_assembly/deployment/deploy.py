@@ -2,8 +2,8 @@
 
 The wrapper runs the *same* ``jnp`` functions as training, jitted for the CPU: the
 framework's target rule (:func:`hybrid_assembly.imitation.guidance.next_target`), the observation
-(``LInsertion.observe``), the actor (:meth:`hybrid_assembly.deployment.bundle.Bundle.act`) and the 2 ms
-controller tick with IK and fail-safe (:meth:`LInsertion.control_tick`). Kinematics come
+(``InsertionEnv.observe``), the actor (:meth:`hybrid_assembly.deployment.bundle.Bundle.act`) and the 2 ms
+controller tick with IK and fail-safe (:meth:`InsertionEnv.control_tick`). Kinematics come
 from native MuJoCo forward kinematics of the robot's joint readings (on hardware, the same
 model is the robot's FK); as in training, each tick sees kinematics one 2 ms cycle old.
 
@@ -36,8 +36,8 @@ from hybrid_assembly.deployment import bundle as bundle_lib
 from hybrid_assembly.deployment.reports import EpisodeLog, VideoRecorder, plot_policy
 from hybrid_assembly.deployment.robots import CONTROL_HZ, FixtureCalibration, MuJoCoRobot, Robot, ToolSetup
 from hybrid_assembly.deployment.sensor_guard import SensorGuard, SensorGuardConfig
-from hybrid_assembly.envs.l_insertion import env as env_lib
-from hybrid_assembly.envs.l_insertion import scene as scene_lib
+from hybrid_assembly.envs import cell
+from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.imitation import guidance
 from hybrid_assembly.robot import action_spaces
 from hybrid_assembly.sim import rollout
@@ -88,12 +88,12 @@ def check_bundle(b: bundle_lib.Bundle, cfg: DeployConfig) -> None:
     if cfg.gains is not None and env_cfg.gains != cfg.gains:
         fields = [f.name for f in dataclasses.fields(cfg.gains) if getattr(cfg.gains, f.name) != getattr(env_cfg.gains, f.name)]
         diffs.append(f"controller ranges differ in {fields}")
-    task = type(env_cfg.scene).task
+    task = env_cfg.task
     if cfg.task is not None and cfg.task != task:
         diffs.append(f"task: the bundle is a {task} policy, this cell is {cfg.task} (another task's policy can only "
                      f"initialise training: train --task {cfg.task} --set init_policy=BUNDLE)")
     if b.meta.get("model_sha256") is not None:
-        want = cfg.model_sha256 or scene_lib.model_digest(env_cfg.scene)
+        want = cfg.model_sha256 or cell.model_digest(env_cfg.scene)
         if b.meta["model_sha256"] != want:
             diffs.append("robot model: the bundle was trained on a different MJCF (model_sha256 differs)")
     if diffs:
@@ -108,7 +108,7 @@ class _Programs:
     """A bundle's env (its deployed world) and the jitted pieces of a policy step that run on it."""
 
     bundle: bundle_lib.Bundle  # kept so the id that keys the cache stays this bundle's
-    env: env_lib.LInsertion
+    env: env_lib.InsertionEnv
     policy_step: Callable
     tick: Callable
     seated: Callable
@@ -122,7 +122,7 @@ def _programs(b: bundle_lib.Bundle) -> _Programs:
     of the same world, per session) shares the env and the traced, compiled functions."""
     if id(b) in _PROGRAMS:
         return _PROGRAMS[id(b)]
-    env = env_lib.LInsertion(b.world_config)
+    env = env_lib.InsertionEnv(b.world_config)
     cfg, space = env.config, env.action_space
     lead = float(b.meta.get("lead", 1.0))
     fw, pol, ref, n = b.framework, b.skill, b.reference, b.subgoal_every
@@ -430,7 +430,7 @@ def make_mjx_evaluate(b: bundle_lib.Bundle, noise: bool = False):
     cfg = b.world_config
     if not noise:
         cfg = dataclasses.replace(cfg, ft_noise_std=(0.0, 0.0))
-    base = envs.load("l_insertion", config=cfg)
+    base = envs.load(cfg.task, config=cfg)
     genv = guidance.GuidedEnv(base, b.framework, policy=b.skill, reference=None if b.reference is None else np.asarray(b.reference),
                               subgoal_every=b.subgoal_every, lead=b.meta.get("lead"))
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from hybrid_assembly.deployment import bundle as bundle_lib
 from hybrid_assembly.deployment import deploy, robots
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs import insertion as env_lib
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,7 +135,7 @@ def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> robots.Mu
     cfg = b.world_config
     if cond.clearance_scale != 1.0:
         cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, clearance=cfg.scene.clearance * cond.clearance_scale))
-    model = env_lib.LInsertion(cfg).mj_model
+    model = env_lib.InsertionEnv(cfg).mj_model
     if any(cond.fixture_shift):
         model.body_pos[model.body("fixture").id] += np.asarray(cond.fixture_shift)
     if cond.dropout_prob > 0 or cond.spike_prob > 0:

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hybrid_assembly import envs
-from hybrid_assembly.envs.l_insertion import measure_state
+from hybrid_assembly.envs.insertion import measure_state
 from hybrid_assembly.imitation import demos_io
 from hybrid_assembly.robot import action_spaces
 from hybrid_assembly.sim import scripted

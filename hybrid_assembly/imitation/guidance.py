@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs import base as brax_base
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.imitation import skill
 from hybrid_assembly.robot import action_spaces
 
@@ -107,7 +107,7 @@ class GuidedEnv(brax_base.Wrapper):
       lead: The lead factor itself (overrides ``lead_pd``; bundles store it).
     """
 
-    def __init__(self, env: env_lib.LInsertion, framework: str = "hgcil", policy: skill.SkillPolicy | None = None,
+    def __init__(self, env: env_lib.InsertionEnv, framework: str = "hgcil", policy: skill.SkillPolicy | None = None,
                  reference: np.ndarray | None = None, subgoal_every: int = 50, lead_pd: float = 1.0,
                  lead: float | None = None):
         check_framework(framework)
@@ -131,7 +131,7 @@ class GuidedEnv(brax_base.Wrapper):
             lead = float(lead_factor(env, 1.0, lead_pd)) if TABLE[framework].led else 1.0
         self._lead = float(lead)
 
-    def around(self, env: env_lib.LInsertion) -> GuidedEnv:
+    def around(self, env: env_lib.InsertionEnv) -> GuidedEnv:
         """The same trajectory level (framework, skill, reference, n, lead) around another env."""
         return GuidedEnv(env, self._framework, policy=self._policy, reference=self._reference, subgoal_every=self._n,
                          lead=self._lead)
@@ -144,7 +144,7 @@ class GuidedEnv(brax_base.Wrapper):
     def lead(self) -> float:
         return self._lead
 
-    def retarget(self, ps: env_lib.LInsertionState, p: jax.Array) -> jax.Array:
+    def retarget(self, ps: env_lib.InsertionState, p: jax.Array) -> jax.Array:
         """The target ``p_l`` the framework sets for one env's state at measured pose ``p``."""
         return next_target(self._framework, self._policy, self._reference, self._n, self._lead, ps.step, p, ps.target)
 
@@ -168,7 +168,7 @@ def next_target(framework: str, policy, reference, subgoal_every: int, lead: flo
                                                    p_h)
 
 
-def lead_factor(env: env_lib.LInsertion, s: float = 1.0, pd: float = 1.0) -> float:
+def lead_factor(env: env_lib.InsertionEnv, s: float = 1.0, pd: float = 1.0) -> float:
     """``1 / (1 - exp(-rate dt))``: how far to lead a next-pose target so that the nominal
     controller (selection ``s``, PD exponent ``pd``), a first-order lag of rate
     ``K_p / (1 + K_d)``, closes the move within about one policy step (see :mod:`hybrid_assembly.imitation.hierarchy`)."""

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.imitation import guidance, skill
 from hybrid_assembly.robot import action_spaces
 from hybrid_assembly.sim import rollout
@@ -55,7 +55,7 @@ class ExecConfig:
     """Lead the next-pose targets of GCBC/BC to undo the controller's lag (see module doc)."""
 
 
-def make_skill_rollout(env: env_lib.LInsertion, cfg: ExecConfig = ExecConfig()):
+def make_skill_rollout(env: env_lib.InsertionEnv, cfg: ExecConfig = ExecConfig()):
     """Jitted ``rollout(policy, keys, p_h) -> log`` for a batch of trials (one key each).
 
     ``log`` has per-step arrays ``[B, max_steps, ...]``: ``pose`` (true pose of L), ``target``,
@@ -136,7 +136,7 @@ def subgoal_chain(policy: skill.SkillPolicy, p0, phases: int = 10, p_h=None) -> 
     return np.stack(chain)
 
 
-def chain_clearance(env: env_lib.LInsertion, chain: np.ndarray, samples_per_move: int = 25) -> np.ndarray:
+def chain_clearance(env: env_lib.InsertionEnv, chain: np.ndarray, samples_per_move: int = 25) -> np.ndarray:
     """Smallest part-fixture signed distance [m] along each straight move of ``chain`` (one per
     move; ``inf`` where nothing is within contact range), placed by exact IK on the compiled
     model (:func:`hybrid_assembly.sim.scripted.kinematic_min_distance`)."""

@@ -27,17 +27,17 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers import training as brax_wrappers
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.sim import rollout
 
 
 class TruncationWrapper(Wrapper):
     """``info['truncation']``: the episode ended for any reason but a terminal one (the env's
-    own rule, :func:`hybrid_assembly.envs.l_insertion.env.terminal_rule`)."""
+    own rule, :func:`hybrid_assembly.envs.insertion.terminal_rule`)."""
 
     def step(self, state: State, action: jax.Array) -> State:
         state = self.env.step(state, action)
-        terminal = env_lib.LInsertion.terminal(state)
+        terminal = env_lib.InsertionEnv.terminal(state)
         state.info["truncation"] = jnp.where((state.done > 0) & ~terminal, 1.0, 0.0).astype(state.done.dtype)
         return state
 

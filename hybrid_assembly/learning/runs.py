@@ -429,6 +429,17 @@ def plot_curves(path: pathlib.Path, history: list[dict], title: str) -> None:
 # ----------------------------------------------------------------------------- loop
 
 
+def as_written(config: dict) -> dict:
+    """A stored ``TrainConfig`` dict as this version writes it (read back and written again):
+    a checkpoint of an older version (its env's scene without the task tag, fields migrated
+    since) compares equal to the config that ``config.json`` holds. A dict that does not read
+    back is returned as it is."""
+    try:
+        return configs.to_dict(configs.from_dict(train.TrainConfig, config))
+    except (TypeError, ValueError):
+        return config
+
+
 def read_config(run_dir: pathlib.Path) -> tuple[train.TrainConfig, dict]:
     f = run_dir / "config.json"
     if not f.exists():
@@ -467,7 +478,7 @@ def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] 
         raise RunError("init_policy names the bundle a run starts from: pass the loaded policy with it "
                        "(hybrid-assembly train --set init_policy=BUNDLE loads it)")
     if init_policy is not None:
-        env = envs.load("l_insertion", config=cfg.env)
+        env = envs.load(cfg.env.task, config=cfg.env)
         try:
             train.check_init_policy(cfg, init_policy, env.observation_size, env.action_size)
         except ValueError as e:
@@ -552,8 +563,9 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
                            f"seed); nothing to resume. Export it with hybrid-assembly export {run_dir}")
     if resume:
         meta = read_meta(mngr, latest)
-        if meta.get("config") != configs.to_dict(cfg):
-            a, b = _flat(meta.get("config", {})), _flat(configs.to_dict(cfg))
+        stored = as_written(meta.get("config", {}))
+        if stored != configs.to_dict(cfg):
+            a, b = _flat(stored), _flat(configs.to_dict(cfg))
             diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             raise RunError(f"{run_dir}: the checkpoint was written by a different config than config.json "
                            f"(fields differ: {diff}); it cannot be resumed")

@@ -35,8 +35,8 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from hybrid_assembly import envs, paths
-from hybrid_assembly.envs import l_insertion, uncertainty
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs import insertion as env_lib
+from hybrid_assembly.envs import uncertainty
 from hybrid_assembly.imitation import demos_io, guidance, skill
 from hybrid_assembly.learning import replay, sac
 from hybrid_assembly.learning.policy import Policy, RunningStats
@@ -52,7 +52,7 @@ compiled training program (runs that differ only in such fields share one compil
 class TrainConfig:
     """Everything that defines a combined-learning run (written as ``config.json``)."""
 
-    env: env_lib.LInsertionConfig = env_lib.LInsertionConfig(uncertainty=l_insertion.ROBUST)
+    env: env_lib.InsertionConfig = envs.default_config("l_insertion", "robust")
     """The task (action space: ``env.action_space``) and the distribution of cells it trains
     and evaluates on (``env.uncertainty``; default the L insertion's ``robust`` one:
     :func:`make_config` takes another task's, or ``nominal``)."""
@@ -298,7 +298,7 @@ def eval_keys(seed, n: int) -> jax.Array:
 
 
 def build_env(cfg: TrainConfig, policy: skill.SkillPolicy | None, reference: np.ndarray | None) -> guidance.GuidedEnv:
-    base = envs.load("l_insertion", config=cfg.env)
+    base = envs.load(cfg.env.task, config=cfg.env)
     return guidance.GuidedEnv(base, cfg.framework, policy=policy, reference=reference, subgoal_every=cfg.subgoal_every)
 
 
@@ -377,7 +377,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         action, noise = behaviour_actions(cfg, policy_of(cfg, ts), obs, (k_act, k_rand), ts.env_steps, ts.noise)
         nxt = v_step(ts.env_state, action)
         m = nxt.metrics
-        terminal = env_lib.LInsertion.terminal(nxt)  # elementwise: a batch's state works as one
+        terminal = env_lib.InsertionEnv.terminal(nxt)  # elementwise: a batch's state works as one
         priv = jax.vmap(base.privileged)(ts.env_state.pipeline_state) if cfg.privileged_critic else None
         tr = Transition(obs=obs, action=action, reward=nxt.reward, discount=1.0 - terminal.astype(jnp.float32),
                         next_obs=nxt.obs, last=nxt.done, priv=priv)
@@ -466,7 +466,7 @@ def demos_folder(task: str) -> pathlib.Path:
 
 
 def load_demos(cfg: TrainConfig) -> tuple[list, list]:
-    folder = pathlib.Path(cfg.demos) if cfg.demos else demos_folder(type(cfg.env.scene).task)
+    folder = pathlib.Path(cfg.demos) if cfg.demos else demos_folder(cfg.env.task)
     return skill.split_demos(demos_io.load_dir(folder))
 
 

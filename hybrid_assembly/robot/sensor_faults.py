@@ -28,7 +28,7 @@ robot not following         a joint lags its command by more than         stop
 ==========================  ===========================================  =======================
 
 The checks are pure ``jnp`` functions over a :class:`GuardState`: the MJX env runs them inside
-its jitted tick when fault injection is on (``LInsertionConfig.sensor_faults``), and the CPU
+its jitted tick when fault injection is on (``InsertionConfig.sensor_faults``), and the CPU
 deployment wrapper (:class:`hybrid_assembly.deployment.sensor_guard.SensorGuard`) runs the same
 functions on every reading of the robot, so a reaction tested in one holds in the other.
 

@@ -9,7 +9,7 @@ import pathlib
 import mujoco
 import numpy as np
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.robot import ur3e
 
 TASK_TITLES = {"l_insertion": "L insertion", "condenser": "Condenser assembly", "hdmi": "HDMI insertion with an obstacle"}
@@ -17,11 +17,11 @@ TASK_TITLES = {"l_insertion": "L insertion", "condenser": "Condenser assembly", 
 _GEOM_TYPES = {int(v): k for k, v in mujoco.mjtGeom.__members__.items()}
 
 
-def model_summary(env: env_lib.LInsertion) -> str:
+def model_summary(env: env_lib.InsertionEnv) -> str:
     """A human-readable summary of the env's model, rates and spaces."""
     cfg = env.config
     m = env.mj_model
-    task = type(cfg.scene).task
+    task = cfg.task
     lines = [f"{TASK_TITLES.get(task, task)}: UR3e + part + fixture ({m.nq} DoF, {m.nbody} bodies, {m.ngeom} geoms)", ""]
     lines.append("Joints (UR controller zero and sign):")
     lines.append(f"  {'name':<14} {'range [deg]':>18} {'speed [deg/s]':>14} {'torque [N m]':>13} {'servo kp/kv':>14}")

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly.envs.l_insertion import env as env_lib
+from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.envs.l_insertion import scene as l_scene
 from hybrid_assembly.robot import action_spaces
 from hybrid_assembly.sim import rollout as rollout_lib
@@ -106,7 +106,7 @@ class ScriptedResult:
 _ROLLOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def make_rollout(env: env_lib.LInsertion):
+def make_rollout(env: env_lib.InsertionEnv):
     """A jitted ``rollout(state, targets, action) -> (final_state, log)`` tracking ``targets``.
 
     ``action`` is held for the whole rollout. ``log`` holds per-step arrays: target, pose,
@@ -134,7 +134,7 @@ def make_rollout(env: env_lib.LInsertion):
     return _ROLLOUTS[env]
 
 
-def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: float = 1.0,
+def run(env: env_lib.InsertionEnv, rng: jax.Array, kind: str = "insertion", s: float = 1.0,
         pd: float = 1.0, pi: float = 0.0) -> ScriptedResult:
     """Roll out a scripted path from the env's sampled start pose with fixed gains.
 
@@ -169,7 +169,7 @@ def run(env: env_lib.LInsertion, rng: jax.Array, kind: str = "insertion", s: flo
 def believed_to_true(pose, fixture) -> np.ndarray:
     """Task-frame poses ``[..., 6]`` in the frame where the robot believes the fixture is, as
     poses in the true fixture's frame, for belief errors ``fixture = (dx, dy, yaw)`` (the
-    episode's :attr:`~hybrid_assembly.envs.l_insertion.env.SensorCalibration.fixture`: the
+    episode's :attr:`~hybrid_assembly.envs.insertion.SensorCalibration.fixture`: the
     believed frame sits at ``(dx, dy)``, turned by ``yaw`` about z, in the true one)."""
     pose = np.asarray(pose, float)
     dx, dy, yaw = (np.asarray(f, float)[..., None] for f in np.moveaxis(np.asarray(fixture, float), -1, 0))
@@ -187,7 +187,7 @@ def true_to_believed(pose, fixture) -> np.ndarray:
     return np.concatenate([c * x + s * y, -s * x + c * y, pose[..., 2:5], pose[..., 5:6] - yaw], axis=-1)
 
 
-def oracle_targets(env: env_lib.LInsertion, start_poses, fixtures, length: int) -> np.ndarray:
+def oracle_targets(env: env_lib.InsertionEnv, start_poses, fixtures, length: int) -> np.ndarray:
     """``[B, length, 6]`` tracking targets of the scripted path of a robot that knows where the
     fixture truly is: each episode's path (the task's waypoints at its segment speeds) is laid
     in the true fixture's frame from the episode's start and expressed in the frame the robot
@@ -203,7 +203,7 @@ def oracle_targets(env: env_lib.LInsertion, start_poses, fixtures, length: int) 
     return np.asarray(out, np.float32)
 
 
-def kinematic_min_distance(env: env_lib.LInsertion, wps: np.ndarray, samples_per_segment: int = 40) -> float:
+def kinematic_min_distance(env: env_lib.InsertionEnv, wps: np.ndarray, samples_per_segment: int = 40) -> float:
     """Smallest part-fixture signed distance [m] along a waypoint path placed by exact IK.
 
     Geometry only (CPU MuJoCo, no dynamics): a negative value means the path goes through the

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from hybrid_assembly.envs.l_insertion.env import Measurement
+from hybrid_assembly.envs.insertion import Measurement
 from hybrid_assembly.robot import action_spaces, controller, failsafe, ik
 
 PARTS = ("measure", "controller", "ik_solve", "failsafe", "noise")

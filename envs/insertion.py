@@ -1,4 +1,8 @@
-"""L insertion on MuJoCo MJX: a UR3e with a wrist F/T sensor inserts L into its fixture G.
+"""The insertion env on MuJoCo MJX: a UR3e with a wrist F/T sensor inserts a part into its
+fixture G. It knows no task: its config's ``scene`` (a task's scene config,
+:class:`hybrid_assembly.envs.cell.Scene`) is the cell, and each task (``envs/<task>/task.py``,
+registered in :mod:`hybrid_assembly.envs`) sets the scene with its start distribution,
+tolerances and reference wrench (``envs.load(task)``).
 
 Rates are the real robot's: the policy acts at 20 Hz, the parallel position/force controller
 and the physics run at 500 Hz (``n_substeps = 25`` controller ticks per policy step, one 2 ms
@@ -24,17 +28,17 @@ block averages the 25 readings of a policy step (one 2 ms reading carries the se
 noise, 1 N per reading).
 
 The tracking target ``p_l`` lives in the state (``state.pipeline_state.target``); it is the
-goal ``p_h = 0`` unless a trajectory level passes a ``retarget`` rule to :meth:`LInsertion.reset`
-and :meth:`LInsertion.step` (the skill level's sub-goals, set before each observation is
+goal ``p_h = 0`` unless a trajectory level passes a ``retarget`` rule to :meth:`InsertionEnv.reset`
+and :meth:`InsertionEnv.step` (the skill level's sub-goals, set before each observation is
 built), or :func:`set_target` sets it. Reward is the paper's eq. (1) (:mod:`hybrid_assembly.robot.reward`), its terms in
 ``state.metrics``. An episode ends on success (seated within ``goal_tol_pos`` /
 ``goal_tol_rot`` of ``p_h``), on excessive force (fail-safe, gamma = -50), on a non-finite
 state, or after ``episode_length`` steps.
 
 The class implements Brax's ``Env`` interface, so Brax's wrappers and trainers run on it. All
-per-env state is in ``pipeline_state`` (:class:`LInsertionState`: physics, the controller's
+per-env state is in ``pipeline_state`` (:class:`InsertionState`: physics, the controller's
 :class:`TickState`, the :class:`SensorCalibration`, target, noise key, step count). The 2 ms
-tick (:meth:`LInsertion.control_tick`) and the measurement (:meth:`LInsertion.measure`) take
+tick (:meth:`InsertionEnv.control_tick`) and the measurement (:meth:`InsertionEnv.measure`) take
 :class:`Kinematics`-shaped inputs and a raw F/T reading, so the CPU deployment wrapper calls
 them with what a robot has. For Brax's trainers pass ``wrap_env_fn=hybrid_assembly.learning.brax_training.wrap``:
 it reports the env's own time limit as a truncation (this env's ``done`` covers timeouts too)
@@ -47,7 +51,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Annotated, Any
 
 import jax
 import jax.numpy as jnp
@@ -57,23 +61,35 @@ from brax.envs import base as brax_base
 from flax import struct
 from hybrid_assembly.envs import cell
 from hybrid_assembly.envs import uncertainty as unc_lib
-from hybrid_assembly.envs.condenser import scene as condenser_scene
-from hybrid_assembly.envs.hdmi import scene as hdmi_scene
-from hybrid_assembly.envs.l_insertion import scene as scene_lib
 from mujoco import mjx
 
+from hybrid_assembly import configs
 from hybrid_assembly.robot import action_spaces, controller, failsafe, ik, reward, spatial, ur3e
 from hybrid_assembly.robot import sensor_faults as faults_lib
 
 
-@dataclasses.dataclass(frozen=True)
-class LInsertionConfig:
-    """Everything that defines an L-insertion env."""
+def _scene_classes() -> dict[str, type]:
+    from hybrid_assembly import envs  # the registry (its package imports this module's tasks)
 
-    scene: scene_lib.SceneConfig | condenser_scene.CondenserScene | hdmi_scene.HDMIScene = scene_lib.SceneConfig()
-    """Geometry, friction and solver settings of the cell: the task. ``SceneConfig`` (the L
-    insertion) or another task's scene config (``envs.load("hdmi")`` sets its own, with the
-    start distribution and reference wrench that go with it)."""
+    return envs.scene_classes()
+
+
+SceneField = Annotated[cell.Scene, configs.Tagged("task", _scene_classes)]
+"""The type of :attr:`InsertionConfig.scene`: any registered task's scene config, written to
+JSON with its task's tag (``{"task": "hdmi", ...}``) and read back as the class the tag names;
+a scene written without the tag (older JSON) is read as the first registered task's scene
+class that accepts its fields (:class:`hybrid_assembly.configs.Tagged`)."""
+
+@dataclasses.dataclass(frozen=True)
+class InsertionConfig:
+    """Everything that defines an insertion env. The defaults beside the scene are the paper's
+    setting (its rates, controller, fail-safe and the L insertion's start distribution); each
+    task's ``default_config`` (``envs.default_config(task)``) sets what differs."""
+
+    scene: SceneField
+    """Geometry, friction and solver settings of the cell: the task (a registered task's scene
+    config; ``envs.load("hdmi")`` sets its own, with the start distribution and reference
+    wrench that go with it)."""
     action_space: str = "P-14"
     """Table I action space: P-9, P-14, P-19 or P-24."""
     gains: action_spaces.GainRanges = action_spaces.GainRanges()
@@ -97,7 +113,7 @@ class LInsertionConfig:
     goal_tol_rot: float = 0.02
     """... and the rotation error below this [rad]."""
     f_goal: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    """Reference wrench f_g (0 for L insertion)."""
+    """Reference wrench f_g (default 0: no push; the HDMI task's is 10 N down)."""
     ik_damping: float = 0.01
     """Damping lambda of the DLS IK."""
     ik_solver: str = "lu"
@@ -149,12 +165,17 @@ class LInsertionConfig:
                                    "fixture_xy": [pos, pos], "fixture_yaw": yaw}
         ctrl = data.get("controller")
         if isinstance(ctrl, dict) and "dt" in ctrl:
-            step = (data.get("scene") or {}).get("timestep", scene_lib.SceneConfig().timestep)
+            step = (data.get("scene") or {}).get("timestep", cell.CellConfig().timestep)
             if abs(float(ctrl["dt"]) - float(step)) > 1e-12:
                 raise ValueError(f"controller.dt = {ctrl['dt']} differs from scene.timestep = {step}; the controller "
                                  f"ticks once per physics step")
             data = {**data, "controller": {k: v for k, v in ctrl.items() if k != "dt"}}
         return data
+
+    @property
+    def task(self) -> str:
+        """The task this config is of: its scene's tag (``envs.load(cfg.task, config=cfg)``)."""
+        return self.scene.task
 
     @property
     def control_dt(self) -> float:
@@ -166,19 +187,12 @@ class LInsertionConfig:
         return self.scene.timestep * self.n_substeps
 
 
-def default_config() -> LInsertionConfig:
-    """The paper's L-insertion setting."""
-    return LInsertionConfig()
-
-
-def apply_overrides(cfg: LInsertionConfig, overrides: dict[str, Any] | None) -> LInsertionConfig:
+def apply_overrides(cfg: InsertionConfig, overrides: dict[str, Any] | None) -> InsertionConfig:
     """Return ``cfg`` with ``overrides`` applied.
 
     Keys are field paths (``"scene.clearance"``, ``"action_space"``) or, where unambiguous, a
     nested field's own name (``"clearance"``); see :func:`hybrid_assembly.configs.override`.
     """
-    from hybrid_assembly import configs
-
     return configs.override(cfg, overrides)
 
 
@@ -214,7 +228,7 @@ class TickState:
 
 
 @struct.dataclass
-class LInsertionState:
+class InsertionState:
     """Per-env state carried in ``brax.envs.base.State.pipeline_state``."""
 
     data: mjx.Data
@@ -231,8 +245,8 @@ class LInsertionState:
 
 @struct.dataclass
 class Kinematics:
-    """The kinematic fields of MJX ``Data`` that :meth:`LInsertion.measure`,
-    :meth:`LInsertion.control_tick` and :meth:`LInsertion.true_pose` read (rotation
+    """The kinematic fields of MJX ``Data`` that :meth:`InsertionEnv.measure`,
+    :meth:`InsertionEnv.control_tick` and :meth:`InsertionEnv.true_pose` read (rotation
     matrices ``[.., 3, 3]``); ``mjx.Data`` itself has them all."""
 
     xpos: jnp.ndarray
@@ -268,7 +282,7 @@ class Measurement:
 
 @struct.dataclass
 class TickOutput:
-    """What one controller tick decides (see :meth:`LInsertion.control_tick`)."""
+    """What one controller tick decides (see :meth:`InsertionEnv.control_tick`)."""
 
     state: TickState  # the next tick's state; state.q_target is the joint target to send
     ik_ok: jnp.ndarray
@@ -278,7 +292,7 @@ class TickOutput:
     p: jnp.ndarray  # measured pose (task frame)
 
 
-Retarget = Callable[[LInsertionState, jnp.ndarray], jnp.ndarray]
+Retarget = Callable[[InsertionState, jnp.ndarray], jnp.ndarray]
 """``retarget(pipeline_state, p) -> p_l``: a trajectory level's rule for the next tracking target."""
 
 OBS_BLOCKS = {"pose_error": slice(0, 6), "wrench": slice(6, 12), "twist": slice(12, 18),
@@ -293,11 +307,12 @@ FAULT_METRIC_KEYS = ("sensor_code", "sensor_stop")
 (:data:`hybrid_assembly.robot.sensor_faults.CODES`) and whether the checks stopped the arm."""
 
 
-class LInsertion(brax_base.Env):
-    """UR3e L insertion on MJX with the parallel position/force controller (Brax ``Env``)."""
+class InsertionEnv(brax_base.Env):
+    """UR3e part insertion on MJX with the parallel position/force controller (Brax ``Env``), on
+    the cell of its config's scene."""
 
-    def __init__(self, config: LInsertionConfig | None = None, config_overrides: dict[str, Any] | None = None):
-        cfg = apply_overrides(config or default_config(), config_overrides)
+    def __init__(self, config: InsertionConfig, config_overrides: dict[str, Any] | None = None):
+        cfg = apply_overrides(config, config_overrides)
         self._config = cfg
         self._space = action_spaces.get_action_space(cfg.action_space)
         self._mj_model = cell.build_model(cfg.scene)
@@ -315,7 +330,7 @@ class LInsertion(brax_base.Env):
 
     # ------------------------------------------------------------------ properties
     @property
-    def config(self) -> LInsertionConfig:
+    def config(self) -> InsertionConfig:
         return self._config
 
     @property
@@ -353,7 +368,7 @@ class LInsertion(brax_base.Env):
         """The MJX model of an episode's cell draw (``self.sys`` on the nominal cell)."""
         return self._cell_model.sys_for(self.sys, draw)
 
-    def privileged(self, ps: LInsertionState) -> jnp.ndarray:
+    def privileged(self, ps: InsertionState) -> jnp.ndarray:
         """The episode's true cell as a vector (:func:`hybrid_assembly.envs.uncertainty.privileged`),
         for a critic that may see what the policy cannot."""
         return unc_lib.privileged(self._config.uncertainty, self._config.scene, ps.cell, ps.calib.fixture,
@@ -402,13 +417,13 @@ class LInsertion(brax_base.Env):
         return tpos + tmat @ jnp.array([dx, dy, 0.0]), tmat @ rz
 
     def true_pose(self, d: mjx.Data) -> jnp.ndarray:
-        """Pose of L itself in the true fixture's frame (differs from the measured one by the grasp
+        """Pose of the part itself in the true fixture's frame (differs from the measured one by the grasp
         error and the fixture belief error)."""
         tpos, tmat = self.task_frame(d)
         pos, mat = d.site_xpos[self._true_part_site], d.site_xmat[self._true_part_site]
         return jnp.concatenate([tmat.T @ (pos - tpos), spatial.mat_to_euler(tmat.T @ mat)])
 
-    def reward_inputs(self, ps: LInsertionState, measured_p) -> tuple[jnp.ndarray, jnp.ndarray]:
+    def reward_inputs(self, ps: InsertionState, measured_p) -> tuple[jnp.ndarray, jnp.ndarray]:
         """``(pose, wrench)`` the reward's dense terms are taken on, after a step: with
         ``reward.true_state`` the part's pose in the real fixture's frame and the step's mean
         wrench less the sensor's offset after zeroing; otherwise the measured pose
@@ -507,7 +522,7 @@ class LInsertion(brax_base.Env):
         if cfg.sensor_faults.enabled:  # its key is folded from the bias key too
             faults = faults_lib.FaultState.start(cfg.sensor_faults, jax.random.fold_in(k_bias, 2), q0, d.qvel,
                                                  self.read_sensor(d), cfg.episode_length * cfg.n_substeps)
-        ps = LInsertionState(
+        ps = InsertionState(
             faults=faults,
             wrench=meas.wrench,
             data=d,
@@ -580,7 +595,7 @@ class LInsertion(brax_base.Env):
         return TickOutput(state=TickState(ctrl=ctrl, q_target=q_new, stopped=stopped), ik_ok=ik_ok, jvel_limited=v_lim,
                           violated=violated, wrench=meas.wrench, p=meas.p)
 
-    def run_ticks(self, ps: LInsertionState, gains, key: jax.Array):
+    def run_ticks(self, ps: InsertionState, gains, key: jax.Array):
         """One policy step's ``n_substeps`` controller ticks and physics steps from ``ps`` with
         ``gains`` (sensor noise keys from ``key``): ``(data, tick state, _TickStats, fault state)``
         (the last ``None`` with sensor faults off). The tick loop of :meth:`step` (``bench
@@ -599,7 +614,7 @@ class LInsertion(brax_base.Env):
         (d, tick_state, stats), _ = jax.lax.scan(tick, (ps.data, ps.tick, _TickStats.zero()), keys)
         return d, tick_state, stats, None
 
-    def _run_faulty_ticks(self, sys, ps: LInsertionState, gains, keys):
+    def _run_faulty_ticks(self, sys, ps: InsertionState, gains, keys):
         """:meth:`run_ticks` with sensor faults: each tick's readings pass the fault injection
         and then the checks (:func:`hybrid_assembly.robot.sensor_faults.guard_check`) before the
         controller sees them. A stop holds the last command for the rest of the step. The frozen or held joint reading
@@ -656,7 +671,7 @@ class LInsertion(brax_base.Env):
         tracked during this step.
         """
         cfg = self._config
-        ps: LInsertionState = state.pipeline_state
+        ps: InsertionState = state.pipeline_state
         action = jnp.clip(action, -1.0, 1.0)
         gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
         f_goal = jnp.asarray(cfg.f_goal)
@@ -725,13 +740,13 @@ def terminal_rule(seated, force_stop, sensor_stop, nonfinite):
     """The one rule for how an episode ends for good: seated, stopped by the force fail-safe,
     stopped by the sensor checks, or a non-finite physics state. The step's ``done`` is this or
     the time limit; only the time limit is a truncation (the value of what follows is
-    bootstrapped). :meth:`LInsertion.step`, training's discount and the Brax wrappers go through
-    it; the deployed episode stops on the same four (seating judged by :meth:`LInsertion.seated`)
+    bootstrapped). :meth:`InsertionEnv.step`, training's discount and the Brax wrappers go through
+    it; the deployed episode stops on the same four (seating judged by :meth:`InsertionEnv.seated`)
     and on its hardware's own limits."""
     return seated | force_stop | sensor_stop | nonfinite
 
 
-def measure_state(env: LInsertion, state: brax_base.State) -> Measurement:
+def measure_state(env: InsertionEnv, state: brax_base.State) -> Measurement:
     """Noise-free measurement of one env's state (for logging and tools)."""
     ps = state.pipeline_state
     return env.measure(ps.data, env.read_sensor(ps.data), ps.calib)
