@@ -270,6 +270,32 @@ def test_actor_mean_regulariser_adds_half_the_squared_mean(tiny):
     np.testing.assert_allclose(float(m1["actor_mean_sq"]), expected, rtol=1e-5)
 
 
+def test_actor_smoothness_adds_the_caps_spatial_term(tiny):
+    """``actor_smoothness`` adds ``w * sum((tanh(mean(s)) - tanh(mean(s + sigma eps)))**2)``,
+    each transition's key split once into the policy sample's and the perturbation's."""
+    state, nets = tiny
+    batch, key = _batch(jax.random.PRNGKey(3)), jax.random.PRNGKey(4)
+    cfg = dataclasses.replace(TINY, actor_smoothness=3.0, actor_smoothness_std=0.2)
+    _, smooth_loss, _ = sac.batch_losses(nets, cfg)
+    got, _ = smooth_loss(state.actor_params, state.critic_params, state.log_alpha, batch, key)
+    alpha = float(jnp.exp(state.log_alpha))
+    expected, terms = [], []
+    for i, k in enumerate(jax.random.split(key, B)):
+        k_pi, k_s = jax.random.split(k)
+        obs = batch.obs[i]
+        mean, log_std = nets.actor.apply(state.actor_params, obs)
+        action, log_prob = sac.sample_action(mean, log_std, k_pi)
+        q = float(jnp.min(nets.critic.apply(state.critic_params, obs, action)))
+        noisy_mean, _ = nets.actor.apply(state.actor_params, obs + 0.2 * jax.random.normal(k_s, obs.shape))
+        term = float(jnp.sum((jnp.tanh(mean) - jnp.tanh(noisy_mean)) ** 2))
+        terms.append(term)
+        expected.append(alpha * float(log_prob) - q + 3.0 * term)
+    assert min(terms) > 0
+    np.testing.assert_allclose(float(got), np.mean(expected), rtol=1e-5)
+    with pytest.raises(ValueError, match="actor_smoothness"):
+        dataclasses.replace(TINY, actor_smoothness=-1.0)
+
+
 def test_actor_delay_holds_actor_and_temperature_while_the_critic_learns():
     cfg = dataclasses.replace(TINY, actor_delay=3)
     state = sac.init(jax.random.PRNGKey(0), OBS, ACT, cfg)

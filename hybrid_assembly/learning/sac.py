@@ -100,6 +100,21 @@ class SACConfig:
     policy seating under HGCIL, but at the base gains, and it stops the vanilla framework from
     learning the stiffer gains it needs; so it is a fine-tuning anchor, off by default."""
 
+    actor_smoothness: float = 0.0
+    """Weight of a spatial smoothness term in the actor loss (CAPS, Mysore et al. 2021):
+    ``sum((tanh(mean(s)) - tanh(mean(s + sigma eps)))**2)``, ``eps`` standard normal on the
+    (normalised) observation, ``sigma`` = :attr:`actor_smoothness_std`. It bounds how far the
+    deterministic action moves for an observation change of sensor-noise size: measured on
+    the robust L distribution (docs/learning.md), an unregularised final policy swings its
+    action between the box's edges from one policy step to the next on every dimension. 0: off
+    (the PRNG stream is then exactly SAC's)."""
+    actor_smoothness_std: float = 0.1
+    """``sigma`` of :attr:`actor_smoothness`, in units of the observation normaliser's std."""
+
+    def __post_init__(self):
+        if self.actor_smoothness < 0 or self.actor_smoothness_std <= 0:
+            raise ValueError("actor_smoothness must be >= 0 and actor_smoothness_std > 0")
+
     def entropy_target(self, action_size: int) -> float:
         """The effective target entropy (``-action_size`` unless set)."""
         return -float(action_size) if self.target_entropy is None else float(self.target_entropy)
@@ -235,12 +250,22 @@ def make_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Cal
 
     def actor_loss(actor_params, critic_params, log_alpha, t: Transition, key):
         alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
+        if config.actor_smoothness > 0:
+            key, k_smooth = jax.random.split(key)
         mean, log_std = actor.apply(actor_params, t.obs)
         action, log_prob = sample_action(mean, log_std, key)
         q = jnp.min(critic.apply(critic_params, seen(t.obs, t), action))
         mean_sq = 0.5 * jnp.sum(mean**2)
         loss = alpha * log_prob - q + config.actor_mean_reg * mean_sq
+        if config.actor_smoothness > 0:
+            loss = loss + config.actor_smoothness * smoothness(actor_params, t.obs, k_smooth, mean)
         return loss, {"actor_loss": loss, "entropy": -log_prob, "actor_mean_sq": mean_sq}
+
+    def smoothness(actor_params, obs, key, mean):
+        """CAPS's spatial term: how far the deterministic action moves for a perturbed observation."""
+        noisy = obs + config.actor_smoothness_std * jax.random.normal(key, obs.shape, obs.dtype)
+        mean_noisy, _ = actor.apply(actor_params, noisy)
+        return jnp.sum((jnp.tanh(mean) - jnp.tanh(mean_noisy)) ** 2)
 
     def alpha_loss(log_alpha, actor_params, t: Transition, key):
         mean, log_std = actor.apply(actor_params, t.obs)
