@@ -66,6 +66,11 @@ def test_config_round_trip_and_overrides():
         train.make_config("gpu", {"n_step": 5})
     with pytest.raises(ValueError, match="group of fields"):
         configs.override(cfg, {"sac": 1})
+    # One policy rate: the skill's demonstration step is checked against the env's policy step.
+    with pytest.raises(ValueError, match="skill.policy_dt"):
+        configs.override(cfg, {"env.n_substeps": 20})
+    c = configs.override(cfg, {"env.n_substeps": 20, "skill.policy_dt": 0.04})
+    assert c.env.policy_dt == pytest.approx(c.skill.policy_dt)
 
 
 def test_a_checkpoint_config_without_the_scene_tag_resumes():

@@ -23,6 +23,7 @@ policy's doing) are truncations (``discount = 1``).
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -151,6 +152,10 @@ class TrainConfig:
             raise ValueError(f"deterministic_envs must be in [0, num_envs={self.num_envs}], got {self.deterministic_envs}")
         if self.replay_capacity < self.num_envs:
             raise ValueError(f"replay_capacity ({self.replay_capacity}) must hold one step of {self.num_envs} envs")
+        if not math.isclose(self.skill.policy_dt, self.env.policy_dt, rel_tol=1e-9):
+            raise ValueError(f"skill.policy_dt ({self.skill.policy_dt:g} s) must equal the env's policy step "
+                             f"(env.scene.timestep x env.n_substeps = {self.env.policy_dt:g} s): the skill's "
+                             f"demonstrations are resampled to the step it sets sub-goals at")
         if self.n_step > 1 and self.replay_capacity % self.num_envs:
             raise ValueError(f"n_step > 1 needs replay_capacity ({self.replay_capacity}) to be a multiple of num_envs "
                              f"({self.num_envs})")
