@@ -177,7 +177,11 @@ def compare_runs(out: pathlib.Path, runs: list[tuple[str, pathlib.Path]], a: flo
     and from another task's policy; runs given the same label pool their seeds into one
     curve): ``curves.png`` (EMA, seed range shaded), ``curves.csv``
     and ``final.csv`` (per run: evaluations, best and last deterministic success, first env steps
-    at the best) in ``out``."""
+    at the best) in ``out``. A folder without a ``metrics.csv`` is refused (``ValueError``)
+    before anything is written."""
+    for _, run_dir in runs:
+        if not (pathlib.Path(run_dir) / "metrics.csv").exists():
+            raise ValueError(f"{run_dir} holds no run (no metrics.csv)")
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     curves: dict[str, list[list[dict]]] = {}

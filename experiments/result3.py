@@ -24,7 +24,6 @@ import time
 import jax
 import numpy as np
 
-from hybrid_assembly import envs
 from hybrid_assembly.imitation import demos_io, hierarchy, skill
 from hybrid_assembly.paths import ASSETS_DIR
 
@@ -91,9 +90,7 @@ def run(cfg: Result3Config, log=print) -> list[dict]:
     for coll in cfg.collisions:
         if coll not in ("off", "on"):
             raise ValueError(f"collisions must be 'off' or 'on', got {coll!r}")
-        env = envs.load("l_insertion", config_overrides={
-            "start_pose": tuple(float(v) for v in start), "collisions": coll == "on", "ft_noise_std": (0.0, 0.0),
-            "episode_length": cfg.max_steps + 1})
+        env = hierarchy.trial_env("l_insertion", start, coll == "on", cfg.max_steps)
         rollout = hierarchy.make_skill_rollout(env, hierarchy.ExecConfig(max_steps=cfg.max_steps))
         # The same trials run on to the env's own end (seated, fail-safe or 500 steps): C > 0.9
         # allows 5 mm of error, so the fraction actually seated is measured separately.

@@ -197,6 +197,24 @@ def load(path: pathlib.Path) -> Bundle:
     return b
 
 
+def label(path: pathlib.Path) -> str:
+    """A bundle's short name: its folder's, or its run's folder's for ``RUN/bundle``."""
+    path = pathlib.Path(path).resolve()
+    return path.name if path.name != "bundle" else path.parent.name
+
+
+def load_init_policy(path: pathlib.Path) -> Policy:
+    """The policy of the bundle at ``path`` as the start of a training run (``train --set
+    init_policy=BUNDLE``; another task's policy is accepted here); a missing or bad bundle is a
+    :class:`~hybrid_assembly.learning.runs.RunError` naming the field."""
+    from hybrid_assembly.learning import runs
+
+    try:
+        return load(path).policy
+    except (BundleError, FileNotFoundError) as e:
+        raise runs.RunError(f"init_policy: {e}") from None
+
+
 def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int | None = None,
                log=print, epoch: int | str = "last") -> pathlib.Path:
     """Export one seed of one evaluated policy of a training run as a bundle (default ``RUN_DIR/bundle``).

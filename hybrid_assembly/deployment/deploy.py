@@ -34,7 +34,7 @@ import numpy as np
 
 from hybrid_assembly.deployment import bundle as bundle_lib
 from hybrid_assembly.deployment.reports import EpisodeLog, VideoRecorder, plot_policy
-from hybrid_assembly.deployment.robots import CONTROL_HZ, FixtureCalibration, MuJoCoRobot, Robot, ToolSetup
+from hybrid_assembly.deployment.robots import CONTROL_HZ, FixtureCalibration, MuJoCoRobot, Robot, ToolSetup, URRtdeRobot
 from hybrid_assembly.deployment.sensor_guard import SensorGuard, SensorGuardConfig
 from hybrid_assembly.envs import cell
 from hybrid_assembly.envs import insertion as env_lib
@@ -350,6 +350,29 @@ class _Episode:
                 outcome, self.success_step = "seated", step + 1
                 break
         return self.log(outcome, fault)
+
+
+def deployers(bundle_path: pathlib.Path, world: dict | None = None, *, robot: str = "mujoco",
+              host: str = "192.168.1.10", task: str | None = None, fixture: pathlib.Path | None = None,
+              compare: pathlib.Path | None = None) -> tuple[Deployer, Deployer | None]:
+    """``deploy run``'s deployers, built before any motion: the bundle at ``bundle_path`` on a
+    cell with env config ``world`` (``--set`` pairs), driving the simulated UR3e (``robot``
+    ``"mujoco"``) or the arm at ``host`` (``"ur-rtde"``) on the cell of ``task`` (default: the
+    bundle's), the fixture where the calibration file ``fixture`` puts it; and the bundle at
+    ``compare`` (same task, same settings, its own simulated robot) or None.
+
+    A setup error (a bad bundle or file, ur-rtde missing, the robot unreachable) raises
+    ``ValueError`` (a :class:`~hybrid_assembly.deployment.bundle.BundleError` is one) or ``OSError``."""
+    try:
+        b = bundle_lib.load(bundle_path).with_world(world or {})
+        calib = FixtureCalibration.load(fixture) if fixture is not None else None
+        arm = URRtdeRobot(host) if robot == "ur-rtde" else None
+        task = task or b.env_config.task  # the compared policy must be one of the same task
+        dep = Deployer(b, arm, DeployConfig(fixture=calib, task=task))
+        other = Deployer(bundle_lib.load(compare), config=dep.config) if compare is not None else None
+    except RuntimeError as e:  # ur-rtde missing or the robot unreachable: a setup error, before any motion
+        raise ValueError(str(e)) from None
+    return dep, other
 
 
 def run_episodes(dep: Deployer, starts: np.ndarray, out: pathlib.Path, max_steps: int | None = None,

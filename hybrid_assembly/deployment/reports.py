@@ -1,9 +1,11 @@
 """What a deployed episode leaves behind: its per-step log and summary, the fail-safe bits,
-Fig. 8 (the policy's pose error, wrench and gains against time) and an off-screen video.
+Fig. 8 (the policy's pose error, wrench and gains against time) and an off-screen video; and
+the files and table of the sim-to-sim check (``deploy eval``).
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import pathlib
@@ -89,7 +91,7 @@ FAILSAFE_BITS = {1: "IK step refused", 2: "joint speed limited", 4: "force fail-
 
 def plot_policy(path: pathlib.Path, logs: list[tuple[str, EpisodeLog]]) -> None:
     """Fig. 8: p_e, f, tau, K_p^p and K_p^f against time, one column per episode (e.g. initial
-    and learned policy side by side)."""
+    and learned policy side by side); ``path``'s folder is made if missing."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -114,8 +116,34 @@ def plot_policy(path: pathlib.Path, logs: list[tuple[str, EpisodeLog]]) -> None:
         axes[-1, c].set_xlabel("time [s]")
         axes[0, c].legend(fontsize=7)
     fig.tight_layout()
+    pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def write_sim_to_sim(out: pathlib.Path, rows: list[dict], summary: dict, bundle: pathlib.Path) -> None:
+    """``deploy eval``'s files: ``out/sim_to_sim.csv`` (the per-episode rows of
+    :func:`hybrid_assembly.deployment.deploy.sim_to_sim`) and ``out/summary.json`` (the bundle's
+    path and the summary)."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "sim_to_sim.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (out / "summary.json").write_text(json.dumps({"bundle": str(bundle), **summary}, indent=1))
+
+
+def sim_to_sim_markdown(summary: dict) -> str:
+    """The sim-to-sim summary as a Markdown table: success, time to insert and peak force in
+    the MJX env and in the CPU wrapper."""
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
+    lines = ["| simulator | success | time to insert [s] | peak force, mean / max [N] |", "|---|---|---|---|"]
+    for name, key in (("MJX (training)", "mjx"), ("MuJoCo CPU (deploy wrapper)", "cpu_mujoco")):
+        r = summary[key]
+        lines.append(f"| {name} | {r['success_rate']:.0%} | {fmt(r['time_to_insert_s'], '.2f')} | "
+                     f"{fmt(r['peak_force_n'], '.1f')} / {fmt(r['max_peak_force_n'], '.1f')} |")
+    return "\n".join(lines)
 
 
 class VideoRecorder:

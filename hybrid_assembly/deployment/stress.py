@@ -143,6 +143,25 @@ def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> robots.Mu
     return _DriftingMuJoCo(model, cond.sensor_bias) if any(cond.sensor_bias) else robots.MuJoCoRobot(model)
 
 
+def conditions_named(names) -> tuple[Condition, ...]:
+    """The conditions of these names, in their order (every condition for none); raises
+    ``ValueError`` naming the unknown ones."""
+    known = {c.name: c for c in CONDITIONS}
+    unknown = [c for c in names if c not in known]
+    if unknown:
+        raise ValueError(f"unknown condition(s) {unknown}; choose from {list(known)}")
+    return tuple(known[c] for c in names) or CONDITIONS
+
+
+def load_bundles(paths) -> dict[str, bundle_lib.Bundle]:
+    """Label (:func:`hybrid_assembly.deployment.bundle.label`) -> loaded bundle, in order; raises
+    ``ValueError`` when two labels clash (the label names the table's rows and the log folders)."""
+    labels = [bundle_lib.label(p) for p in paths]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"bundles need distinct folder names, got {labels}")
+    return {lab: bundle_lib.load(p) for lab, p in zip(labels, paths)}
+
+
 def start_poses(env_cfg, cond: Condition, n: int, seed: int) -> np.ndarray:
     cfg = dataclasses.replace(env_cfg, start_range=tuple(cond.start_scale * np.asarray(env_cfg.start_range)))
     return deploy.sample_start_poses(cfg, n, seed)

@@ -19,13 +19,15 @@ metres and rotation error in radians to ``p_h``) and ends when ``C > 0.9`` or af
 from __future__ import annotations
 
 import dataclasses
+import pathlib
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from hybrid_assembly.envs import insertion as env_lib
-from hybrid_assembly.imitation import guidance, skill
+from hybrid_assembly.imitation import demos_io, guidance, skill
 from hybrid_assembly.robot import action_spaces
 from hybrid_assembly.sim import rollout
 
@@ -122,6 +124,37 @@ def trial_stats(log: dict, demo_poses: list[np.ndarray], threshold: float = 0.9)
         dev[b] = d.mean()
     return TrialStats(final_score=final, reached=(scores > threshold).any(1), steps=end + 1, path_length=path_len,
                       deviation=dev, poses=poses, starts=log["start"])
+
+
+def trial_env(task: str, start_pose, collisions: bool, max_steps: int = 500) -> env_lib.InsertionEnv:
+    """The env skill trials run in (``skill eval``, Result 3): the task's env with its start
+    distribution centred on ``start_pose`` (e.g. a training demonstration's first pose),
+    part-fixture contacts on or off, no F/T noise, and an episode one step longer than a trial."""
+    from hybrid_assembly import envs
+
+    return envs.load(task, config_overrides={
+        "start_pose": tuple(float(v) for v in start_pose), "collisions": collisions, "ft_noise_std": (0.0, 0.0),
+        "episode_length": max_steps + 1})
+
+
+def evaluate(policy: skill.SkillPolicy, env: env_lib.InsertionEnv, demos: Sequence[demos_io.Demo], trials: int,
+             seed: int = 0, cfg: ExecConfig = ExecConfig()) -> TrialStats:
+    """``trials`` hierarchical trials of ``policy`` in ``env`` toward ``p_h = 0`` (start poses
+    from the keys of ``seed + 1``), scored against ``demos`` resampled at the env's step."""
+    log = make_skill_rollout(env, cfg)(policy, jax.random.split(jax.random.PRNGKey(seed + 1), trials),
+                                       np.zeros(6, np.float32))
+    return trial_stats(log, [demos_io.resample(d, env.dt).pose for d in demos])
+
+
+def write_eval(out: pathlib.Path, stats: TrialStats, env: env_lib.InsertionEnv, command: dict) -> None:
+    """``out/eval.csv`` and ``out/eval.png`` (:func:`hybrid_assembly.imitation.skill.write_eval`)
+    and ``out/eval_config.json`` (the env's config and ``command``)."""
+    from hybrid_assembly.sim import envtools
+
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    skill.write_eval(out, stats, env.dt)
+    envtools.write_config(out / "eval_config.json", env.config, command=command)
 
 
 def subgoal_chain(policy: skill.SkillPolicy, p0, phases: int = 10, p_h=None) -> np.ndarray:

@@ -305,6 +305,51 @@ def load_checkpoint_arrays(run_dir: pathlib.Path, epoch: int | None = None, pref
     return epoch, {n: np.asarray(got[n]) for n in want}
 
 
+@dataclasses.dataclass(frozen=True)
+class StoredArray:
+    """One stored leaf of a checkpoint (``checkpoint show``)."""
+
+    name: str
+    """Tree-path name, e.g. ``sac.actor_params.params.Dense_0.kernel``."""
+    shape: tuple
+    dtype: str
+    stats: tuple[float, float, float, float] | None = None
+    """Mean, std, min and max of a loaded non-empty floating array (else None)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckpointListing:
+    """What ``checkpoint show`` prints: one checkpoint's selected leaves."""
+
+    epoch: int
+    epochs: list[int]
+    """Every epoch with a checkpoint on disk."""
+    arrays: list[StoredArray]
+    mib: float
+    """Size of the selected arrays [MiB]."""
+
+
+def checkpoint_listing(run_dir: pathlib.Path, epoch: int | None = None, prefix: str = "",
+                       values: bool = False) -> CheckpointListing:
+    """The leaves of a checkpoint (default: the latest) whose name starts with ``prefix``, by
+    name, shape and dtype, with their statistics when ``values`` (then the arrays are loaded),
+    read without the run's config or trainer; raises :class:`RunError` when no leaf matches."""
+    epoch, shapes = checkpoint_metadata(run_dir, epoch)
+    shapes = {n: v for n, v in shapes.items() if n.startswith(prefix)}
+    if not shapes:
+        raise RunError(f"no stored array of {run_dir} epoch {epoch} is named {prefix}...")
+    loaded = load_checkpoint_arrays(run_dir, epoch, prefix)[1] if values else {}
+    arrays = []
+    for n, (shape, dtype) in shapes.items():
+        x = loaded.get(n)
+        stats = None
+        if x is not None and x.size and np.issubdtype(x.dtype, np.floating):
+            stats = (float(x.mean()), float(x.std()), float(x.min()), float(x.max()))
+        arrays.append(StoredArray(n, shape, dtype, stats))
+    mib = sum(int(np.prod(s)) * np.dtype(d).itemsize for s, d in shapes.values()) / 2**20
+    return CheckpointListing(epoch, checkpoint_epochs(run_dir), arrays, mib)
+
+
 @contextlib.contextmanager
 def _quiet_absl():
     import logging

@@ -5,12 +5,15 @@ from __future__ import annotations
 import csv
 import dataclasses
 import pathlib
+import time
 
+import jax
 import mujoco
 import numpy as np
 
 from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.robot import ur3e
+from hybrid_assembly.sim import scripted
 
 TASK_TITLES = {"l_insertion": "L insertion", "condenser": "Condenser assembly", "hdmi": "HDMI insertion with an obstacle"}
 
@@ -69,6 +72,71 @@ def model_summary(env: env_lib.InsertionEnv) -> str:
     return "\n".join(lines)
 
 
+@dataclasses.dataclass(frozen=True)
+class RolloutReport:
+    """What ``env rollout`` reports of a scripted rollout (:func:`scripted_rollout`)."""
+
+    result: scripted.ScriptedResult
+    """The per-step log."""
+    wall_s: float
+    """Wall-clock seconds of the rollout, compilation included."""
+    end: int
+    """Index of the step that ended the episode (or the last step)."""
+    end_time_s: float
+    """Simulated time at the end of that step."""
+    force_violation: bool
+    """The fail-safe's force limit was hit."""
+    contact_peak_n: float
+    """Peak of the contact force's norm up to the end [N] (no sensor noise)."""
+    sensed_peak_n: float
+    """Peak force as the sensor read it up to the end [N]."""
+    sensor_noise_n: float
+    """The env's F/T force noise (standard deviation) [N]."""
+    force_limit_n: float
+    """The fail-safe's force limit [N]."""
+    pos_error_mm: float
+    """Final position error to the goal [mm]."""
+    theta_deg: float
+    """Final theta (the L's tilt; 0 at the goal) [deg]."""
+
+    @property
+    def succeeded(self) -> bool:
+        return self.result.succeeded
+
+    @property
+    def time_to_insert(self) -> float:
+        """Simulated seconds to the first seated step (nan if never)."""
+        return self.result.time_to_insert
+
+
+def scripted_rollout(env: env_lib.InsertionEnv, seed: int, path: str = "insertion", s: float = 1.0,
+                     pd: float = 1.0) -> RolloutReport:
+    """Roll out the scripted ``path`` (``insertion`` or ``straight``) from the reset of key
+    ``seed`` with fixed gains (:func:`hybrid_assembly.sim.scripted.run`) and summarise it."""
+    t0 = time.perf_counter()
+    res = scripted.run(env, jax.random.PRNGKey(seed), kind=path, s=s, pd=pd)
+    wall = time.perf_counter() - t0
+    end = res.episode_end
+    return RolloutReport(
+        result=res, wall_s=wall, end=end, end_time_s=float(res.time[end]),
+        force_violation=bool(res.force_violation.any()),
+        contact_peak_n=float(np.linalg.norm(res.wrench[:end + 1, :3], axis=1).max()),
+        sensed_peak_n=float(res.peak_force[:end + 1].max()), sensor_noise_n=env.config.ft_noise_std[0],
+        force_limit_n=env.config.failsafe.force_limit, pos_error_mm=float(np.linalg.norm(res.pose[end, :3]) * 1e3),
+        theta_deg=float(np.rad2deg(res.pose[end, 4])))
+
+
+def write_rollout(out: pathlib.Path, env: env_lib.InsertionEnv, result: scripted.ScriptedResult,
+                  command: dict) -> tuple[pathlib.Path, pathlib.Path]:
+    """``out/rollout.csv`` (:func:`write_rollout_csv`) and ``out/config.json`` (the env's config
+    and ``command``); returns their paths."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_rollout_csv(out / "rollout.csv", result)
+    write_config(out / "config.json", env.config, command=command)
+    return out / "rollout.csv", out / "config.json"
+
+
 def write_config(path: pathlib.Path, cfg, **extra) -> None:
     """The resolved (frozen dataclass) config as JSON beside a run's outputs."""
     import json
@@ -77,6 +145,7 @@ def write_config(path: pathlib.Path, cfg, **extra) -> None:
 
 
 def write_rollout_csv(path: pathlib.Path, result) -> None:
+    """One row per policy step of a :class:`~hybrid_assembly.sim.scripted.ScriptedResult`."""
     names = ["x", "y", "z", "phi", "theta", "psi"]
     header = (["time"] + [f"target_{n}" for n in names] + [f"pose_{n}" for n in names]
               + [f"p_e_{n}" for n in names] + ["fx", "fy", "fz", "tx", "ty", "tz", "reward", "success",
