@@ -10,7 +10,7 @@ from its own layer or the layers below, and the import graph has no cycles.
     4 imitation        hybrid_assembly/imitation/  demos, relabeling, skill, hierarchy, guidance
     5 learning         hybrid_assembly/learning/   SAC, policy, trainer, runs, sweeps, loggers
     6 deployment       hybrid_assembly/deployment/ bundles, the CPU deployment wrapper
-    7 applications     hybrid_assembly/cli.py, experiments/
+    7 applications     hybrid_assembly/cli/ (the command line), experiments/
 
 Within the task layer, the shared modules import no task folder and no task folder imports
 another: a task is its folder plus its entry in the registry (``envs.TASKS``).
