@@ -63,7 +63,7 @@ def test_config_round_trip_and_overrides():
         c = train.make_config("gpu", {**over, "sac.batch_size": 64, "env.scene.clearance": 0.0008})
         assert (c.n_step, c.replay_capacity, c.sac.batch_size, c.env.scene.clearance) == (5, 1024000, 64, 0.0008)
     with pytest.raises(ValueError, match="multiple of num_envs"):
-        train.make_config("gpu", {"n_step": 5})
+        train.make_config("gpu", {"replay_capacity": 1_000_000})
     with pytest.raises(ValueError, match="group of fields"):
         configs.override(cfg, {"sac": 1})
     # One policy rate: the skill's demonstration step is checked against the env's policy step.

@@ -96,9 +96,10 @@ class SACConfig:
     regulariser of the SAC authors' reference implementation (``policy_mean_reg_weight``).
     It keeps ``tanh(mean)``, the deterministic action, off the box's edges where it and the
     sampled actions the critic was trained on part ways; action 0 is the controller's base gains.
-    Measured on the L insertion (docs/learning.md): 20 or more keeps the deterministic
-    policy seating under HGCIL, but at the base gains, and it stops the vanilla framework from
-    learning the stiffer gains it needs; so it is a fine-tuning anchor, off by default."""
+    Measured on the L insertion (docs/learning.md): on the robust distribution a weight of 2
+    stops the mean's early run to the box's edges and every seed learns (training's default,
+    ``TrainConfig.sac``); 20 or more holds the policy at the base gains and stops the vanilla
+    framework from learning the stiffer gains it needs. 0 here (the SAC paper's)."""
 
     actor_smoothness: float = 0.0
     """Weight of a spatial smoothness term in the actor loss (CAPS, Mysore et al. 2021):

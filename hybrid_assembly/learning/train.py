@@ -76,13 +76,18 @@ class TrainConfig:
     """A trained skill policy folder (``hybrid-assembly skill train``) instead of training one."""
     demos: str | None = dataclasses.field(default=None, metadata=_LOOP)
     """Demonstration folder (default: the task's shipped set, :func:`demos_folder`)."""
-    sac: sac.SACConfig = sac.SACConfig(init_alpha=0.1, actor_init_scale=0.01, critic_layer_norm=True)
-    """SAC hyperparameters. Ours differ from the SAC paper's defaults (``SACConfig()``) in three
-    places, each measured on the CPU (docs/learning.md): the actor starts at action 0 (the
-    controller's base gains, which seat L under HGCIL sub-goals without any learning) with
-    std 1 before the tanh, the temperature starts at 0.1 (at 1 the entropy bonus outweighs the
-    reward for the first ~10K updates), and the critics use LayerNorm (without it Q rose to
-    about 120 on episodes that returned -40 and the actor climbed to the action box's edges)."""
+    sac: sac.SACConfig = sac.SACConfig(init_alpha=0.1, actor_init_scale=0.01, critic_layer_norm=True,
+                                       actor_mean_reg=2.0)
+    """SAC hyperparameters. Ours differ from the SAC paper's defaults (``SACConfig()``) in four
+    places, each measured (docs/learning.md): the actor starts at action 0 (the controller's
+    base gains, which seat L under HGCIL sub-goals without any learning) with std 1 before the
+    tanh, the temperature starts at 0.1 (at 1 the entropy bonus outweighs the reward for the
+    first ~10K updates), the critics use LayerNorm (without it Q rose to about 120 on episodes
+    that returned -40 and the actor climbed to the action box's edges), and the actor's
+    pre-squash mean is held toward the base gains (``actor_mean_reg=2``: without it the mean
+    leaves for the box's edges on every dimension within ~1,600 updates of an untrained
+    critic; with it, 6 of 6 seeds end at 0.91-0.98 on the robust L distribution at the paper's
+    budget, against 3 seeds of which two end below their start)."""
     num_envs: int = 16
     """Envs per seed, in lockstep (sharded over the local devices)."""
     num_seeds: int = 1
@@ -114,13 +119,16 @@ class TrainConfig:
     """Replay slots per seed."""
     normalize_obs: bool = True
     """Running mean/std normalisation of observations for actor and critics."""
-    n_step: int = 1
+    n_step: int = 5
     """Steps of reward summed in the critics' target before bootstrapping (n-step returns,
-    cut at episode ends; :func:`hybrid_assembly.learning.replay.sample_nstep`)."""
-    privileged_critic: bool = False
+    cut at episode ends; :func:`hybrid_assembly.learning.replay.sample_nstep`). 5 (1 is
+    SAC's): the push that unjams a part on the fixture's lip pays off several steps later."""
+    privileged_critic: bool = True
     """The critics also see the episode's true cell (fixture belief error, F/T offset,
     clearance, friction, grasp, servos; :func:`hybrid_assembly.envs.uncertainty.privileged`),
-    which the actor never does (an asymmetric critic): acting and deployment are unchanged."""
+    which the actor never does (an asymmetric critic): acting and deployment are unchanged.
+    On (with ``n_step=5``) since it was the one change of the robust runs that gained
+    (docs/learning.md); ``false`` is the paper's symmetric critic."""
     eval_every: int = dataclasses.field(default=10, metadata=_LOOP)
     """Epochs between evaluations (and the last epoch always)."""
     eval_envs: int = 8
@@ -184,7 +192,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"total_steps": 100_000, "num_seeds": 3, "eval_every": 25, "eval_envs": 32, "checkpoint_every": 25,
               "keep_checkpoints": 10},
     "gpu": {"num_envs": 1024, "total_steps": 2_000_000, "steps_per_epoch": 20, "updates_per_step": 16,
-            "sac.batch_size": 512, "learning_starts": 20_480, "replay_capacity": 1_000_000, "eval_every": 5,
+            "sac.batch_size": 512, "learning_starts": 20_480, "replay_capacity": 1_048_576, "eval_every": 5,
             "eval_envs": 128, "checkpoint_every": 10},
 }
 """Starting points, overridable field by field: ``tiny`` (a smoke test of the whole pipeline:
