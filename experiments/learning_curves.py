@@ -175,7 +175,7 @@ def compare_runs(out: pathlib.Path, runs: list[tuple[str, pathlib.Path]], a: flo
                  title: str = "runs compared") -> pathlib.Path:
     """Learning curves of finished or running runs side by side (e.g. a task trained from scratch
     and from another task's policy; runs given the same label pool their seeds into one
-    curve): ``curves.png`` (EMA, seed range shaded), ``curves.csv``
+    curve): ``curves.png`` (EMA ``a``, 0: the evaluations as they are; seed range shaded), ``curves.csv``
     and ``final.csv`` (per run: evaluations, best and last deterministic success, first env steps
     at the best) in ``out``. A folder without a ``metrics.csv`` is refused (``ValueError``)
     before anything is written."""
@@ -198,7 +198,7 @@ def compare_runs(out: pathlib.Path, runs: list[tuple[str, pathlib.Path]], a: flo
                              "under one label must hold different seeds")
         curves.setdefault(label, []).extend(got)  # runs with one label pool their seeds
     _write_csv(out / "curves.csv", curves)
-    plot_curves(out / "curves.png", curves, title)
+    plot_curves(out / "curves.png", curves, title, smoothed=a > 0)
     with open(out / "final.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["run", "seed", "evaluations", "best_success", "best_at_env_steps", "last_success", "last_env_steps"])
@@ -210,7 +210,7 @@ def compare_runs(out: pathlib.Path, runs: list[tuple[str, pathlib.Path]], a: flo
     return out
 
 
-def plot_curves(path: pathlib.Path, curves: dict, title: str) -> None:
+def plot_curves(path: pathlib.Path, curves: dict, title: str, smoothed: bool = True) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -227,7 +227,8 @@ def plot_curves(path: pathlib.Path, curves: dict, title: str) -> None:
                 ax = axes[row, col]
                 ax.plot(x, y.mean(0), color=color, label=label if (row, col) == (0, 0) else None)
                 ax.fill_between(x, y.min(0), y.max(0), color=color, alpha=0.15)
-    axes[0, 0].set_ylabel("evaluation return (EMA)"); axes[1, 0].set_ylabel("evaluation success (EMA)")
+    how = " (EMA)" if smoothed else ""
+    axes[0, 0].set_ylabel(f"evaluation return{how}"); axes[1, 0].set_ylabel(f"evaluation success{how}")
     axes[1, 0].set_xlabel("env steps per seed"); axes[1, 1].set_xlabel("wall-clock [s]")
     axes[0, 0].legend(fontsize=8)
     for ax in axes.flat:

@@ -53,6 +53,17 @@ def test_compare_refuses_bad_input(tmp_path, capsys):
     assert capsys.readouterr().err.strip() == "error: 2 labels for 1 runs"
     assert cli.main(["experiment", "compare", "--runs", str(tmp_path / "nothing")]) == 2
     assert "holds no run" in capsys.readouterr().err
+    assert cli.main(["experiment", "compare", "--runs", str(tmp_path / "a"), "--ema", "1"]) == 2
+    assert "--ema must be in [0, 1)" in capsys.readouterr().err
+
+
+def test_compare_without_smoothing_plots_the_evaluations(tmp_path, capsys):
+    """``--ema 0``: the curves are the evaluations as they are (runs evaluated a few times)."""
+    _fake_run(tmp_path / "a", [0], [0.0, 0.5, 1.0, 0.25])
+    assert cli.main(["experiment", "compare", "--runs", str(tmp_path / "a"), "--ema", "0",
+                     "--out", str(tmp_path / "cmp")]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "cmp" / "curves.csv")))
+    assert [float(r["eval_success_ema"]) for r in rows] == [0.0, 0.5, 1.0, 0.25]
 
 
 def test_bench_plot_draws_series_from_a_results_file(tmp_path):

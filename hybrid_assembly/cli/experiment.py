@@ -68,6 +68,9 @@ class ExperimentCompare:
     """Folder for curves.png, curves.csv and final.csv."""
     title: str = "runs compared"
     """Figure title."""
+    ema: float = 0.6
+    """Smoothing of the curves, ``y_t = ema y_{t-1} + (1 - ema) x_t`` over evaluations; 0 plots
+    each evaluation as it is (for runs evaluated only a few times)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,7 +133,9 @@ def cmd_experiment_compare(a: ExperimentCompare) -> int:
     if a.labels and len(a.labels) != len(a.runs):
         raise ValueError(f"{len(a.labels)} labels for {len(a.runs)} runs")
     labels = a.labels or tuple(r.name for r in a.runs)
-    out = learning_curves.compare_runs(a.out, list(zip(labels, a.runs)), title=a.title)
+    if not 0.0 <= a.ema < 1.0:
+        raise ValueError(f"--ema must be in [0, 1), got {a.ema}")
+    out = learning_curves.compare_runs(a.out, list(zip(labels, a.runs)), a=a.ema, title=a.title)
     print((out / "final.csv").read_text().rstrip())
     print(f"wrote {out / 'curves.png'}, curves.csv and final.csv")
     return 0
