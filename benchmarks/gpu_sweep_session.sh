@@ -10,6 +10,7 @@
 #      $OUT/NAME.tar.gz (the runs' metrics.csv, config.json, logs).
 # Run from the repo root through the device tool, carrying .whl (and gpu_results if present):
 #   SPEC=experiments/learning_variants_gpu.json JOBS=6 LIMIT=500 bash benchmarks/gpu_sweep_session.sh
+# EXPORT=1 also brings back each finished program's final policies as bundles (NAME_bundles.tar.gz).
 # Back here: mkdir -p gpu_results && cp FILES_AT/NAME.tar.gz gpu_results/, then
 #   tar xzf gpu_results/NAME.tar.gz -C runs/ and `hybrid-assembly experiment compare` the runs.
 set -uo pipefail
@@ -31,6 +32,9 @@ stamp "== sweep $SPEC, $JOBS at a time, limit $LIMIT s"
 timeout "$LIMIT" $CLI sweep "$SPEC" --out "$RUNS/$NAME" --jobs "$JOBS" ${ONLY:+--only $ONLY}
 stamp "sweep exit $?"
 nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv,noheader
-tar czf "$OUT/$NAME.tar.gz" --exclude=checkpoints --exclude=policies --exclude=bundle --exclude=tb -C "$RUNS" "$NAME"
+tar czf "$OUT/$NAME.tar.gz" --exclude=checkpoints --exclude=policies --exclude=bundle --exclude=bundles --exclude=tb -C "$RUNS" "$NAME"
+# EXPORT=1: every seed's final policy of the programs finished in this call, as bundles
+# ($OUT/NAME_bundles.tar.gz; keep it out of gpu_results, which travels to every call).
+if [ "${EXPORT:-0}" = 1 ]; then bash benchmarks/export_bundles.sh "$RUNS/$NAME" "$OUT/${NAME}_bundles.tar.gz"; fi
 ls -la "$OUT"
 stamp "== done"
