@@ -319,13 +319,25 @@ def test_cli_train_resume_and_export(full_run, tmp_path, capsys):
     assert "not a training run" in capsys.readouterr().err
 
 
-def test_sweep_file_preset_and_example():
+def test_sweep_file_preset_and_example(tmp_path_factory):
     from hybrid_assembly.learning import sweep
 
     example = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "sweep_action_spaces.json"
     vs = sweep.expand(sweep.load_spec(example))
     assert [v.config.env.action_space for v in vs] == ["P-9", "P-14", "P-19", "P-24"]
     assert all(v.config.total_steps == 100_000 and v.config.num_seeds == 3 and v.config.eval_every == 50 for v in vs)
+    # Another task's sweep: its env config, on the distribution named; bad names refused.
+    other = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "hdmi_robust_gpu.json"
+    spec = sweep.load_spec(other)
+    vs = sweep.expand(spec)
+    assert {v.config.env.task for v in vs} == {spec["task"]} and vs[0].config.env.uncertainty is not None
+    assert type(vs[0].config.env.scene) is type(train.make_config("paper", task="hdmi").env.scene)
+    assert type(vs[0].config.env.scene) is not type(train.make_config("paper").env.scene)
+    for bad, match in (({"task": "peg"}, "unknown task 'peg'"), ({"uncertainty": "wild"}, "robust' or 'nominal")):
+        f = pathlib.Path(tmp_path_factory.mktemp("spec")) / "s.json"
+        f.write_text(json.dumps({**spec, **bad}))
+        with pytest.raises(ValueError, match=match):
+            sweep.load_spec(f)
 
 
 def test_sweep_only_and_result_sweep_files(tmp_path):

@@ -5,6 +5,7 @@ A sweep file is JSON::
     {
       "out": "runs/sweep",                       (optional; --out wins)
       "preset": "paper",                         (optional; a train preset, default cpu)
+      "task": "hdmi", "uncertainty": "robust",   (optional; train's --task and --uncertainty)
       "base": {"num_envs": 16, "total_steps": 20000},   dotted TrainConfig paths -> values
       "grid": {"env.action_space": ["P-9", "P-14"], "seed": [0, 1, 2]},
       "variants": {"defaults": {}, "privileged": {"privileged_critic": true}}   (optional)
@@ -71,9 +72,16 @@ def load_spec(path: pathlib.Path) -> dict:
         spec = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not valid JSON ({e})") from None
-    unknown = sorted(set(spec) - {"out", "preset", "base", "grid", "variants"})
+    keys = ("out", "preset", "task", "uncertainty", "base", "grid", "variants")
+    unknown = sorted(set(spec) - set(keys))
     if unknown:
-        raise ValueError(f"{path}: unknown keys {unknown} (expected out, preset, base, grid, variants)")
+        raise ValueError(f"{path}: unknown keys {unknown} (expected {', '.join(keys)})")
+    from hybrid_assembly import envs
+
+    if "task" in spec and spec["task"] not in envs.names():
+        raise ValueError(f"{path}: unknown task {spec['task']!r}; choose one of {list(envs.names())}")
+    if spec.get("uncertainty", "robust") not in ("robust", "nominal"):
+        raise ValueError(f"{path}: uncertainty must be 'robust' or 'nominal', got {spec['uncertainty']!r}")
     variants = spec.get("variants", {})
     if not isinstance(variants, dict) or any(not isinstance(v, dict) for v in variants.values()):
         raise ValueError(f"{path}: 'variants' must map names to objects of field overrides")
@@ -87,7 +95,8 @@ def load_spec(path: pathlib.Path) -> dict:
 
 def expand(spec: dict) -> list[Variant]:
     """The sweep's programs, seeds folded into ``num_seeds`` where they are contiguous."""
-    base_cfg = train.make_config(spec.get("preset", "cpu"), spec.get("base", {}))
+    base_cfg = train.make_config(spec.get("preset", "cpu"), spec.get("base", {}),
+                                 task=spec.get("task", "l_insertion"), uncertainty=spec.get("uncertainty", "robust"))
     grid = dict(spec.get("grid", {}))
     seeds = grid.pop("seed", [base_cfg.seed])
     keys = [configs.resolve_path(base_cfg, k) for k in grid]
