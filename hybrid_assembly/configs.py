@@ -223,7 +223,7 @@ def override(cfg: Any, overrides: dict[str, Any] | None) -> Any:
     """``cfg`` with each ``{dotted.path: value}`` set; values are coerced to the field's type.
 
     All assignments land together (one ``dataclasses.replace`` per config level), so checks
-    that relate fields (``n_step > 1`` needs ``replay_capacity`` a multiple of ``num_envs``) see
+    that relate fields (``replay_capacity`` must hold one step of ``num_envs`` envs) see
     the final values whatever order the assignments come in."""
     tree: dict[str, Any] = {}
     for key, value in (overrides or {}).items():

@@ -59,11 +59,13 @@ def test_config_round_trip_and_overrides():
     with pytest.raises(ValueError, match="replay_capacity"):
         tiny_config(replay_capacity=2)
     # Assignments land together: a check that relates two fields sees both, in either order.
-    for over in ({"n_step": 5, "replay_capacity": 1024000}, {"replay_capacity": 1024000, "n_step": 5}):
+    for over in ({"num_envs": 256, "replay_capacity": 512}, {"replay_capacity": 512, "num_envs": 256}):
         c = train.make_config("gpu", {**over, "sac.batch_size": 64, "env.scene.clearance": 0.0008})
-        assert (c.n_step, c.replay_capacity, c.sac.batch_size, c.env.scene.clearance) == (5, 1024000, 64, 0.0008)
-    with pytest.raises(ValueError, match="multiple of num_envs"):
-        train.make_config("gpu", {"replay_capacity": 1_000_000})
+        assert (c.num_envs, c.replay_capacity, c.sac.batch_size, c.env.scene.clearance) == (256, 512, 64, 0.0008)
+    # n-step chains walk the ring one env step at a time: the ring holds whole env steps.
+    assert train.make_config("gpu", {"replay_capacity": 1_000_000}).replay_slots == 999_424
+    assert train.make_config("gpu", {"replay_capacity": 1_000_000, "n_step": 1}).replay_slots == 1_000_000
+    assert train.make_config("cpu", {"num_envs": 64}).replay_slots == 99_968
     with pytest.raises(ValueError, match="group of fields"):
         configs.override(cfg, {"sac": 1})
     # One policy rate: the skill's demonstration step is checked against the env's policy step.

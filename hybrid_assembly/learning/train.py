@@ -116,7 +116,8 @@ class TrainConfig:
     sample; their transitions enter the replay like the others (SAC is off-policy), so the
     critics also learn the returns of the policy that evaluation and deployment run."""
     replay_capacity: int = 100_000
-    """Replay slots per seed."""
+    """Replay slots per seed (with ``n_step > 1`` rounded down to whole env steps:
+    :attr:`replay_slots`)."""
     normalize_obs: bool = True
     """Running mean/std normalisation of observations for actor and critics."""
     n_step: int = 5
@@ -164,9 +165,15 @@ class TrainConfig:
             raise ValueError(f"skill.policy_dt ({self.skill.policy_dt:g} s) must equal the env's policy step "
                              f"(env.scene.timestep x env.n_substeps = {self.env.policy_dt:g} s): the skill's "
                              f"demonstrations are resampled to the step it sets sub-goals at")
-        if self.n_step > 1 and self.replay_capacity % self.num_envs:
-            raise ValueError(f"n_step > 1 needs replay_capacity ({self.replay_capacity}) to be a multiple of num_envs "
-                             f"({self.num_envs})")
+
+    @property
+    def replay_slots(self) -> int:
+        """Slots the replay ring holds: ``replay_capacity``, rounded down to whole steps of the
+        ``num_envs`` lockstep envs when ``n_step > 1`` (the n-step chains walk the ring one env
+        step, ``num_envs`` slots, at a time)."""
+        if self.n_step == 1:
+            return self.replay_capacity
+        return self.replay_capacity - self.replay_capacity % self.num_envs
 
     @property
     def steps_per_epoch_env(self) -> int:
@@ -361,7 +368,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         env_state = v_reset(jax.random.split(k_env, n))
         return TrainState(
             sac=sac.init(k_sac, obs_size, act_size, scfg, priv_size if cfg.privileged_critic else 0),
-            buffer=replay.init(cfg.replay_capacity, example),
+            buffer=replay.init(cfg.replay_slots, example),
             obs_stats=RunningStats.create(obs_size).update(env_state.obs),
             env_state=env_state,
             ep_return=jnp.zeros(n),
