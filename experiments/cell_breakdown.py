@@ -284,13 +284,13 @@ def main(argv=None) -> int:
             p.error(str(e))
     a.out.mkdir(parents=True, exist_ok=True)
     if a.run is not None:
-        from hybrid_assembly.learning import runs
+        from hybrid_assembly.learning import checkpoints, runs
 
         try:
             cfg, _ = runs.read_config(a.run)
-            epoch = a.epoch if a.epoch is not None else max(runs.snapshot_epochs(a.run) or [None])
-            epoch, policies, _ = runs.load_policies(a.run, epoch)
-        except (runs.RunError, ValueError) as e:
+            epoch = a.epoch if a.epoch is not None else max(checkpoints.snapshot_epochs(a.run) or [None])
+            epoch, policies, _ = checkpoints.load_policies(a.run, epoch)
+        except (checkpoints.RunError, ValueError) as e:
             p.error(str(e))
         # The run's own skill and the trainer's held-out episodes of its first seed.
         cfg = configs.override(cfg, {"skill_path": str(a.run / "skill")}) if (a.run / "skill").is_dir() else cfg

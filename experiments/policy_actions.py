@@ -72,7 +72,7 @@ def dimension_names(space_name: str) -> list[str]:
 def run(run_dir: pathlib.Path, epochs: list[int], starts: int, log=print) -> list[dict]:
     """Roll each seed's policy of each of ``epochs`` out on ``starts`` held-out episodes and
     return one ``{"epoch", "seed", "seated", "force_stops", **action_stats}`` per policy."""
-    from hybrid_assembly.learning import runs, train
+    from hybrid_assembly.learning import checkpoints, runs, train
     from hybrid_assembly.sim import rollout
 
     cfg, _ = runs.read_config(run_dir)
@@ -99,7 +99,7 @@ def run(run_dir: pathlib.Path, epochs: list[int], starts: int, log=print) -> lis
     jitted = jax.jit(go)
     results = []
     for epoch in epochs:
-        epoch, policies, _ = runs.load_policies(run_dir, epoch)
+        epoch, policies, _ = checkpoints.load_policies(run_dir, epoch)
         for i in range(cfg.num_seeds):
             t0 = time.perf_counter()
             policy = jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), policies)
@@ -134,23 +134,23 @@ def main(argv=None) -> int:
     p.add_argument("--starts", type=int, default=16)
     p.add_argument("--out", type=pathlib.Path, default=None, help="where policy_actions.json goes (default: the run)")
     a = p.parse_args(argv)
-    from hybrid_assembly.learning import runs
+    from hybrid_assembly.learning import checkpoints
 
     if a.starts < 1:
         p.error("--starts must be >= 1")
     try:
-        have = runs.snapshot_epochs(a.run)
+        have = checkpoints.snapshot_epochs(a.run)
         epochs = have if a.epochs is None else [int(e) for e in a.epochs.split(",")]
     except ValueError:
         p.error(f"--epochs takes comma-separated integers, got {a.epochs!r}")
-    except runs.RunError as e:
+    except checkpoints.RunError as e:
         p.error(str(e))
     missing = [e for e in epochs if e not in have]
     if missing or not epochs:
         p.error(f"{a.run} has policy snapshots at epochs {have}, not {missing or epochs}")
     try:
         results = run(a.run, epochs, a.starts)
-    except (runs.RunError, ValueError) as e:
+    except (checkpoints.RunError, ValueError) as e:
         p.error(str(e))
     out = a.out or a.run
     out.mkdir(parents=True, exist_ok=True)

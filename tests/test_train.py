@@ -20,7 +20,7 @@ from hybrid_assembly import configs, envs
 from hybrid_assembly.deployment import bundle
 from hybrid_assembly.imitation import guidance, skill
 from hybrid_assembly.learning import policy as policy_lib
-from hybrid_assembly.learning import runs, sac, train
+from hybrid_assembly.learning import checkpoints, runs, sac, train
 
 TINY = train.PRESETS["tiny"]
 
@@ -135,7 +135,7 @@ def test_run_outputs(full_run):
     # Learning starts at 16 env steps (the 4th training step): 2 updates, then 8 per epoch.
     assert [r["grad_steps"] for r in res.history] == [0, 2, 10, 18]
     # Every evaluated epoch left a policy snapshot for export to choose from.
-    assert runs.snapshot_epochs(d) == [0, 1, 2, 3]
+    assert checkpoints.snapshot_epochs(d) == [0, 1, 2, 3]
     final = json.loads((d / "final.json").read_text())
     assert set(final["final_eval"]) == set(train.EVAL_KEYS)
     assert 0.0 <= final["final_success_mean"] <= 1.0
@@ -171,36 +171,36 @@ def test_checkpoint_arrays_are_named_by_tree_path(full_run, tmp_path):
 
     run_dir, full = full_run
     d = run_dir / "full"
-    epoch, shapes = runs.checkpoint_metadata(d)
-    assert epoch == 3 and runs.checkpoint_epochs(d) == [1, 2, 3]
-    named = dict(zip(runs.leaf_names(full.state), jax.tree.leaves(full.state)))
+    epoch, shapes = checkpoints.checkpoint_metadata(d)
+    assert epoch == 3 and checkpoints.checkpoint_epochs(d) == [1, 2, 3]
+    named = dict(zip(checkpoints.leaf_names(full.state), jax.tree.leaves(full.state)))
     stored = {n: x for n, x in named.items() if x.size}
     assert set(shapes) == set(stored)  # every non-empty leaf, under its path, nothing else
     assert {"sac.actor_params.params.Dense_0.kernel", "obs_stats.mean", "buffer.data.obs", "env_steps"} <= set(shapes)
     assert all(shapes[n] == (tuple(x.shape), str(x.dtype)) for n, x in stored.items())
-    _, actor = runs.load_checkpoint_arrays(d, prefix="sac.actor_params")
+    _, actor = checkpoints.load_checkpoint_arrays(d, prefix="sac.actor_params")
     assert set(actor) == {n for n in shapes if n.startswith("sac.actor_params.")}
     for n, x in actor.items():
         np.testing.assert_array_equal(x, np.asarray(named[n]))
-    with pytest.raises(runs.RunError, match="no checkpoint of epoch 9"):
-        runs.checkpoint_metadata(d, 9)
-    with pytest.raises(runs.RunError, match="no stored leaf"):
-        runs.load_checkpoint_arrays(d, prefix="nope")
+    with pytest.raises(checkpoints.RunError, match="no checkpoint of epoch 9"):
+        checkpoints.checkpoint_metadata(d, 9)
+    with pytest.raises(checkpoints.RunError, match="no stored leaf"):
+        checkpoints.load_checkpoint_arrays(d, prefix="nope")
     out = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "checkpoint", "show", str(d), "--prefix",
                           "obs_stats", "--values"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "obs_stats.mean" in out.stdout and "mean " in out.stdout and "buffer" not in out.stdout
     # A checkpoint in the older layout (leaves keyed 00000, 00001, ...; no "layout" in its meta).
-    mngr = runs._manager(tmp_path / "legacy", 3)
+    mngr = checkpoints.manager(tmp_path / "legacy", 3)
     leaves = {f"{i:05d}": x for i, x in enumerate(jax.tree.leaves(full.state)) if x.size}
     mngr.save(3, args=ocp.args.Composite(state=ocp.args.StandardSave(leaves),
-                                         meta=ocp.args.JsonSave({"epoch": 3, "signature": runs._signature(full.state)})))
+                                         meta=ocp.args.JsonSave({"epoch": 3, "signature": checkpoints.signature(full.state)})))
     mngr.wait_until_finished()
     trainer = runs.get_trainer(tiny_config(), skill.load(d / "skill"), None)
-    restored, _ = runs.restore_checkpoint(mngr, 3, trainer)
+    restored, _ = checkpoints.restore_checkpoint(mngr, 3, trainer)
     assert _leaves_equal(restored, full.state)
-    with pytest.raises(runs.RunError, match="before checkpoints named"):
-        runs.checkpoint_metadata(tmp_path / "legacy")
+    with pytest.raises(checkpoints.RunError, match="before checkpoints named"):
+        checkpoints.checkpoint_metadata(tmp_path / "legacy")
 
 
 def test_wandb_logger_offline(full_run, tmp_path, monkeypatch):
@@ -262,8 +262,8 @@ def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path, monkeypat
     import shutil
 
     shutil.copytree(run_dir / "full", tmp_path / "no_snapshots", ignore=shutil.ignore_patterns("policies"))
-    _, from_ckpt, m_ckpt = runs.load_policies(tmp_path / "no_snapshots", 3)
-    _, from_snap, m_snap = runs.load_policies(run_dir / "full", 3)
+    _, from_ckpt, m_ckpt = checkpoints.load_policies(tmp_path / "no_snapshots", 3)
+    _, from_snap, m_snap = checkpoints.load_policies(run_dir / "full", 3)
     assert m_ckpt["env_steps"] == m_snap["env_steps"] == [48] and m_ckpt["lead"] == m_snap["lead"]
     assert _leaves_equal(from_ckpt, from_snap)
     with pytest.raises(bundle.BundleError, match="no checkpoint or policy snapshot of epoch 99"):

@@ -111,7 +111,7 @@ def _run_command(fn, args) -> int:
     (a deployed episode failing on the robot: exit 1). A handler returns 0, or 1 for a negative
     result it reports itself (``demos validate`` finding a bad file, a scripted rollout that
     does not seat)."""
-    from hybrid_assembly.learning.runs import RunError
+    from hybrid_assembly.learning.checkpoints import RunError
 
     try:
         return fn(args)

@@ -162,9 +162,9 @@ def cmd_export(a: Export) -> int:
 
 
 def cmd_checkpoint_show(a: CheckpointShow) -> int:
-    from hybrid_assembly.learning import runs
+    from hybrid_assembly.learning import checkpoints
 
-    ck = runs.checkpoint_listing(a.run, a.epoch, a.prefix, values=a.values)
+    ck = checkpoints.checkpoint_listing(a.run, a.epoch, a.prefix, values=a.values)
     print(f"{a.run} epoch {ck.epoch} (of {ck.epochs}): {len(ck.arrays)} arrays, {ck.mib:.1f} MiB")
     width = max(len(x.name) for x in ck.arrays)
     for x in ck.arrays:

@@ -206,13 +206,13 @@ def label(path: pathlib.Path) -> str:
 def load_init_policy(path: pathlib.Path) -> Policy:
     """The policy of the bundle at ``path`` as the start of a training run (``train --set
     init_policy=BUNDLE``; another task's policy is accepted here); a missing or bad bundle is a
-    :class:`~hybrid_assembly.learning.runs.RunError` naming the field."""
-    from hybrid_assembly.learning import runs
+    :class:`~hybrid_assembly.learning.checkpoints.RunError` naming the field."""
+    from hybrid_assembly.learning import checkpoints
 
     try:
         return load(path).policy
     except (BundleError, FileNotFoundError) as e:
-        raise runs.RunError(f"init_policy: {e}") from None
+        raise checkpoints.RunError(f"init_policy: {e}") from None
 
 
 def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int | None = None,
@@ -228,20 +228,20 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     unbiased figure for the chosen policy.
     """
     from hybrid_assembly.envs import cell
-    from hybrid_assembly.learning import runs, train
+    from hybrid_assembly.learning import checkpoints, runs, train
 
     run_dir = pathlib.Path(run_dir)
     cfg, run_meta = runs.read_config(run_dir)
-    ckpts = runs.checkpoint_epochs(run_dir)
+    ckpts = checkpoints.checkpoint_epochs(run_dir)
     if not ckpts:
         raise BundleError(f"{run_dir} has no checkpoint to export yet")
     # Every evaluated epoch left a policy snapshot (the initial policy's epoch 0 included); the
     # full checkpoints on disk hold their policies too.
-    on_disk = sorted(set(ckpts) | set(runs.snapshot_epochs(run_dir)))
+    on_disk = sorted(set(ckpts) | set(checkpoints.snapshot_epochs(run_dir)))
     seeds = [cfg.seed + i for i in range(cfg.num_seeds)]
     if seed is not None and seed not in seeds:
         raise BundleError(f"seed {seed} is not in this run (seeds {seeds})")
-    history = runs.checkpoint_meta(run_dir, ckpts[-1])[1].get("history", [])
+    history = checkpoints.checkpoint_meta(run_dir, ckpts[-1])[1].get("history", [])
     evals = [r for r in history if not np.isnan(r["eval_success"]) and r["epoch"] in on_disk
              and (seed is None or r["seed"] == seed)]
     score = lambda r: (r["eval_success"], r["eval_return"], r["epoch"])
@@ -269,14 +269,14 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     reference = (train.reference_trajectory(train.load_demos(cfg)[0], cfg.env.policy_dt)
                  if guidance.TABLE[cfg.framework].needs_reference else None)
     try:  # the checkpoint's own policy item: a copy, no trainer
-        _, policies, pmeta = runs.load_policies(run_dir, epoch)
+        _, policies, pmeta = checkpoints.load_policies(run_dir, epoch)
         policy = jax.tree.map(lambda x: x[i], policies)
         lead, env_steps = float(pmeta["lead"]), int(pmeta["env_steps"][i])
-    except runs.RunError:  # a checkpoint of an older version: restore the whole state
+    except checkpoints.RunError:  # a checkpoint of an older version: restore the whole state
         log(f"{run_dir} epoch {epoch} predates the policy item: restoring the whole training state to read it")
         trainer = runs.get_trainer(cfg, pol, reference)
-        ts, _ = runs.restore_checkpoint(runs._manager(run_dir, cfg.keep_checkpoints), epoch, trainer)
-        policy = jax.tree.map(lambda x: jax.device_get(x)[i], runs.seed_policies(cfg, ts))
+        ts, _ = checkpoints.restore_checkpoint(checkpoints.manager(run_dir, cfg.keep_checkpoints), epoch, trainer)
+        policy = jax.tree.map(lambda x: jax.device_get(x)[i], checkpoints.seed_policies(cfg, ts))
         lead, env_steps = trainer.env.lead, int(jax.device_get(ts.env_steps)[i])
     latest = epoch
     ev = next((r for r in evals if r["seed"] == seed), None)

@@ -1,4 +1,5 @@
-"""Training runs on disk: the epoch loop, logging, orbax checkpoints and exact resume.
+"""Training runs on disk: the run driver (start, resume, the epoch loop), progress lines,
+metrics and curves, and exact resume.
 
 A run directory holds::
 
@@ -7,6 +8,7 @@ A run directory holds::
     checkpoints/N/     orbax CheckpointManager steps (N = epochs done): the whole TrainState
                        (actor, critics, targets, temperature, optimiser states, observation
                        normaliser, replay buffer, env states, RNG keys, counters) + JSON meta
+    policies/          the seeds' policies at every evaluated epoch
     metrics.csv        one row per epoch and seed: progress, losses, training episodes, evaluations
     tb/                TensorBoard event files (tensorboardX)
     curves.png         evaluation success and return against env steps and wall-clock
@@ -16,12 +18,13 @@ A run directory holds::
 killed at any point and resumed continues exactly as the uninterrupted run would (bit for
 bit on the CPU: the state, including every RNG key, is restored and the same compiled
 program continues).
+
+The checkpoints and policy snapshots are written and read by :mod:`~hybrid_assembly.learning.checkpoints`.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
-import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -36,8 +39,8 @@ import numpy as np
 
 from hybrid_assembly import configs, envs
 from hybrid_assembly.imitation import skill
-from hybrid_assembly.learning import loggers, programs, train
-from hybrid_assembly.learning.policy import Policy
+from hybrid_assembly.learning import checkpoints, loggers, programs, train
+from hybrid_assembly.learning.checkpoints import RunError  # what start and resume raise
 from hybrid_assembly.sim import bench
 
 RUN_FORMAT = "hybrid-assembly-run"
@@ -49,10 +52,6 @@ checkpoints a policy item. A run of an older version cannot be resumed; its bund
 written, still load."""
 
 _TRAINERS: dict[str, train.Trainer] = {}
-
-
-class RunError(RuntimeError):
-    """A run directory cannot be started or resumed (the message says why)."""
 
 
 @dataclasses.dataclass
@@ -98,118 +97,6 @@ _PROGRAM_KEYS: dict[int, str] = {}
 :data:`_TRAINERS`), for :mod:`programs`' stored modules."""
 
 
-# ----------------------------------------------------------------------------- checkpoints
-
-
-def _manager(run_dir: pathlib.Path, keep: int):
-    import orbax.checkpoint as ocp
-
-    opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
-    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=opts,
-                                 item_names=("state", "meta", "policy"))
-
-
-LAYOUT = "tree_paths"
-"""How the state's leaves are stored: a nested dict keyed by the leaves' tree paths
-(``sac`` / ``actor_params`` / ``params`` / ``Dense_0`` / ``kernel``). Checkpoints written before
-this layout (no ``layout`` in their meta) keyed the leaves by flat index and still restore."""
-
-
-def _key_name(k) -> str:
-    tu = jax.tree_util
-    if isinstance(k, tu.GetAttrKey):
-        return k.name
-    if isinstance(k, tu.DictKey):
-        return str(k.key)
-    if isinstance(k, tu.SequenceKey):
-        return str(k.idx)
-    if isinstance(k, tu.FlattenedIndexKey):
-        return str(k.key)
-    raise TypeError(f"unsupported pytree key {k!r}")
-
-
-def leaf_names(tree) -> list[str]:
-    """The dotted tree-path name of every leaf (``sac.actor_params.params.Dense_0.kernel``), in leaf order."""
-    return [".".join(_key_name(k) for k in path) for path, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
-
-
-def _nest(names, values) -> dict:
-    """Leaves as a nested dict keyed by their tree paths; zero-size leaves (empty MJX fields) are
-    rebuilt on restore, not stored."""
-    out: dict = {}
-    for name, x in zip(names, values):
-        if not x.size:
-            continue
-        *head, last = name.split(".")
-        node = out
-        for part in head:
-            node = node.setdefault(part, {})
-        node[last] = x
-    return out
-
-
-def _lookup(nested: dict, name: str):
-    node = nested
-    for part in name.split("."):
-        node = node[part]
-    return node
-
-
-def _flatten_nested(nested: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in nested.items():
-        name = f"{prefix}.{k}" if prefix else str(k)
-        out.update(_flatten_nested(v, name) if isinstance(v, dict) else {name: v})
-    return out
-
-
-def _signature(tree) -> list:
-    return [[list(x.shape), str(x.dtype)] for x in jax.tree_util.tree_leaves(tree)]
-
-
-def save_checkpoint(mngr, epoch: int, ts, meta: dict, policy: Policy | None = None, lead: float = 1.0) -> None:
-    """One checkpoint: the whole train state (item ``state``), the JSON ``meta`` and, as its own
-    item, the seeds' policies (``policy``: normaliser + actor, leading seed axis), which
-    ``export`` copies into a bundle without building a trainer."""
-    import orbax.checkpoint as ocp
-
-    meta = {**meta, "signature": _signature(ts), "layout": LAYOUT}
-    items = {"state": ocp.args.StandardSave(_nest(leaf_names(ts), jax.tree_util.tree_leaves(ts)))}
-    if policy is not None:
-        meta["policy"] = {**policy.meta(), "lead": float(lead), "env_steps": np.asarray(ts.env_steps).tolist()}
-        items["policy"] = ocp.args.StandardSave(jax.tree.map(np.asarray, policy.arrays()))
-    mngr.save(epoch, args=ocp.args.Composite(meta=ocp.args.JsonSave(meta), **items))
-    mngr.wait_until_finished()
-
-
-def read_meta(mngr, epoch: int) -> dict:
-    """The JSON meta of a checkpoint (epoch, wall-clock, history, config), without the state."""
-    import orbax.checkpoint as ocp
-
-    return mngr.restore(epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-
-
-def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
-    import orbax.checkpoint as ocp
-
-    meta = read_meta(mngr, epoch)
-    abstract = jax.eval_shape(trainer.init)
-    if meta.get("signature") != _signature(abstract):
-        raise RunError("the checkpoint's state does not have this config's shapes (num_envs, num_seeds, networks, "
-                       "replay_capacity or action space differ); it cannot be resumed with this config")
-    treedef = jax.tree_util.tree_structure(abstract)
-    flat = jax.tree_util.tree_leaves(abstract)
-    shard = jax.tree_util.tree_leaves(trainer.shardings)
-    names = leaf_names(abstract) if meta.get("layout") == LAYOUT else [f"{i:05d}" for i in range(len(flat))]
-    specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s) for a, s in zip(flat, shard)]
-    target = _nest(names, specs)
-    leaves = mngr.restore(epoch, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
-    full = [_lookup(leaves, n) if a.size else jax.device_put(np.zeros(a.shape, a.dtype), s)
-            for n, a, s in zip(names, flat, shard)]
-    ts = jax.tree_util.tree_unflatten(treedef, full)
-    return ts, meta
-
-
 LOSS_KEYS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "actor_mean_sq", "q1")
 """SAC metrics of an epoch kept in ``metrics.csv`` (means over the steps that learned)."""
 
@@ -221,188 +108,6 @@ def _no_training(ts, cfg: train.TrainConfig) -> dict:
     return {"episodes": np.zeros(n), "return_sum": np.zeros(n), "successes": np.zeros(n),
             "force_violations": np.zeros(n), "env_steps": np.asarray(ts.env_steps), "grad_steps": np.asarray(ts.sac.step),
             **{k: nan for k in LOSS_KEYS}}
-
-
-def save_policy_snapshot(run_dir: pathlib.Path, epoch: int, policies: Policy, lead: float, env_steps) -> pathlib.Path:
-    """The seeds' policies at an evaluated epoch, ``RUN/policies/epoch_NNNNN.msgpack`` (+ ``.json``):
-    a few hundred kB, so that ``export`` can pick the best evaluated policy of the whole run,
-    not only among the full checkpoints kept on disk."""
-    from flax import serialization
-
-    folder = pathlib.Path(run_dir) / "policies"
-    folder.mkdir(parents=True, exist_ok=True)
-    base = folder / f"epoch_{int(epoch):05d}"
-    blob = serialization.to_bytes(jax.tree.map(np.asarray, jax.device_get(policies.arrays())))
-    meta = {**policies.meta(), "lead": float(lead), "env_steps": np.asarray(env_steps).tolist(), "epoch": int(epoch),
-            "sha256": hashlib.sha256(blob).hexdigest()}
-    for path, data in ((base.with_suffix(".msgpack"), blob), (base.with_suffix(".json"), json.dumps(meta).encode())):
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_bytes(data)
-        tmp.replace(path)
-    return base
-
-
-def snapshot_epochs(run_dir: pathlib.Path) -> list[int]:
-    """Epochs with a policy snapshot (every evaluated epoch, the initial policy's 0 included)."""
-    folder = pathlib.Path(run_dir) / "policies"
-    return sorted(int(p.stem.split("_")[1]) for p in folder.glob("epoch_*.json")) if folder.is_dir() else []
-
-
-def seed_policies(cfg: train.TrainConfig, ts) -> Policy:
-    """The policies of a run's state, one per vmapped seed (leading axis)."""
-    return jax.vmap(lambda t: train.policy_of(cfg, t))(ts)
-
-
-def checkpoint_epochs(run_dir: pathlib.Path) -> list[int]:
-    """The epochs with a checkpoint on disk (ascending), read without the run's config."""
-    ck = pathlib.Path(run_dir) / "checkpoints"
-    return sorted(int(p.name) for p in ck.iterdir() if p.name.isdigit()) if ck.is_dir() else []
-
-
-def checkpoint_metadata(run_dir: pathlib.Path, epoch: int | None = None, item: str = "state") -> tuple[int, dict[str, tuple]]:
-    """Name -> (shape, dtype) of every stored leaf of a checkpoint's ``item`` (``state`` or
-    ``policy``; default epoch: the latest), read from its metadata without loading the arrays or
-    building the trainer."""
-    import orbax.checkpoint as ocp
-
-    epoch = _pick_epoch(run_dir, epoch)
-    path = (pathlib.Path(run_dir) / "checkpoints" / str(epoch) / item).absolute()
-    if not path.is_dir():
-        raise RunError(f"{run_dir} epoch {epoch} has no {item!r} item (written by an older version)")
-    with _quiet_absl():  # the manager keeps its metadata one folder up; orbax warns that the item has none
-        meta = ocp.StandardCheckpointer().metadata(path)
-    tree = getattr(meta, "item_metadata", meta)
-    tree = getattr(tree, "tree", tree)
-    out = {n: (tuple(m.shape), str(m.dtype)) for n, m in _flatten_nested(dict(tree)).items()}
-    if all(n.isdigit() for n in out):
-        log = pathlib.Path(run_dir) / "checkpoints" / str(epoch) / "meta" / "metadata"
-        layout = json.loads(log.read_text()).get("layout") if log.exists() else None
-        if layout != LAYOUT:
-            raise RunError(f"{run_dir} epoch {epoch} was written before checkpoints named their arrays (its "
-                           f"{len(out)} arrays are numbered); it still resumes and exports, and a checkpoint "
-                           f"written by this version can be listed")
-    return epoch, out
-
-
-def load_checkpoint_arrays(run_dir: pathlib.Path, epoch: int | None = None, prefix: str = "",
-                           item: str = "state") -> tuple[int, dict]:
-    """Name -> numpy array of the stored leaves whose name starts with ``prefix`` (default: all), read
-    without the run's config or trainer: e.g. ``prefix="sac.actor_params"`` for the actor's weights."""
-    import orbax.checkpoint as ocp
-
-    epoch, shapes = checkpoint_metadata(run_dir, epoch, item)
-    want = {n: v for n, v in shapes.items() if n.startswith(prefix)}
-    if not want:
-        raise RunError(f"no stored leaf of epoch {epoch} is named {prefix}...; names start with "
-                       f"{sorted({n.split('.')[0] for n in shapes})}")
-    path = (pathlib.Path(run_dir) / "checkpoints" / str(epoch) / item).absolute()
-    sharding = jax.sharding.SingleDeviceSharding(jax.devices("cpu")[0])
-    target = _nest(list(want), [jax.ShapeDtypeStruct(s, d, sharding=sharding) for s, d in want.values()])
-    args = ocp.args.PyTreeRestore(item=target, restore_args=ocp.checkpoint_utils.construct_restore_args(target),
-                                  partial_restore=True)
-    with _quiet_absl():
-        got = _flatten_nested(ocp.PyTreeCheckpointer().restore(path, args=args))
-    return epoch, {n: np.asarray(got[n]) for n in want}
-
-
-@dataclasses.dataclass(frozen=True)
-class StoredArray:
-    """One stored leaf of a checkpoint (``checkpoint show``)."""
-
-    name: str
-    """Tree-path name, e.g. ``sac.actor_params.params.Dense_0.kernel``."""
-    shape: tuple
-    dtype: str
-    stats: tuple[float, float, float, float] | None = None
-    """Mean, std, min and max of a loaded non-empty floating array (else None)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class CheckpointListing:
-    """What ``checkpoint show`` prints: one checkpoint's selected leaves."""
-
-    epoch: int
-    epochs: list[int]
-    """Every epoch with a checkpoint on disk."""
-    arrays: list[StoredArray]
-    mib: float
-    """Size of the selected arrays [MiB]."""
-
-
-def checkpoint_listing(run_dir: pathlib.Path, epoch: int | None = None, prefix: str = "",
-                       values: bool = False) -> CheckpointListing:
-    """The leaves of a checkpoint (default: the latest) whose name starts with ``prefix``, by
-    name, shape and dtype, with their statistics when ``values`` (then the arrays are loaded),
-    read without the run's config or trainer; raises :class:`RunError` when no leaf matches."""
-    epoch, shapes = checkpoint_metadata(run_dir, epoch)
-    shapes = {n: v for n, v in shapes.items() if n.startswith(prefix)}
-    if not shapes:
-        raise RunError(f"no stored array of {run_dir} epoch {epoch} is named {prefix}...")
-    loaded = load_checkpoint_arrays(run_dir, epoch, prefix)[1] if values else {}
-    arrays = []
-    for n, (shape, dtype) in shapes.items():
-        x = loaded.get(n)
-        stats = None
-        if x is not None and x.size and np.issubdtype(x.dtype, np.floating):
-            stats = (float(x.mean()), float(x.std()), float(x.min()), float(x.max()))
-        arrays.append(StoredArray(n, shape, dtype, stats))
-    mib = sum(int(np.prod(s)) * np.dtype(d).itemsize for s, d in shapes.values()) / 2**20
-    return CheckpointListing(epoch, checkpoint_epochs(run_dir), arrays, mib)
-
-
-@contextlib.contextmanager
-def _quiet_absl():
-    import logging
-
-    log = logging.getLogger("absl")
-    level = log.level
-    log.setLevel(logging.ERROR)
-    try:
-        yield
-    finally:
-        log.setLevel(level)
-
-
-def checkpoint_meta(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[int, dict]:
-    """The JSON meta of a checkpoint (epoch, wall-clock, history, config, policy shapes), read
-    without the run's config or trainer."""
-    epoch = _pick_epoch(run_dir, epoch)
-    f = pathlib.Path(run_dir) / "checkpoints" / str(epoch) / "meta" / "metadata"
-    try:
-        return epoch, json.loads(f.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise RunError(f"{f}: cannot read the checkpoint's meta ({e})") from None
-
-
-def load_policies(run_dir: pathlib.Path, epoch: int | None = None) -> tuple[int, Policy, dict]:
-    """The seeds' policies of an evaluated epoch's snapshot or a checkpoint's ``policy`` item
-    (leading seed axis, numpy leaves) and their meta (``lead``, ``env_steps`` per seed)."""
-    if epoch is not None and epoch in snapshot_epochs(run_dir):
-        from flax import serialization
-
-        base = pathlib.Path(run_dir) / "policies" / f"epoch_{int(epoch):05d}"
-        meta = json.loads(base.with_suffix(".json").read_text())
-        blob = base.with_suffix(".msgpack").read_bytes()
-        if hashlib.sha256(blob).hexdigest() != meta["sha256"]:
-            raise RunError(f"{base}.msgpack does not match its SHA-256 (corrupt or replaced file)")
-        tree = serialization.msgpack_restore(blob)
-        return epoch, Policy.from_arrays(jax.tree.map(np.asarray, tree), meta), meta
-    epoch, meta = checkpoint_meta(run_dir, epoch)
-    if "policy" not in meta:
-        raise RunError(f"{run_dir} epoch {epoch} has no policy item (written by an older version)")
-    _, arrays = load_checkpoint_arrays(run_dir, epoch, item="policy")
-    return epoch, Policy.from_arrays(_nest(list(arrays), list(arrays.values())), meta["policy"]), meta["policy"]
-
-
-def _pick_epoch(run_dir: pathlib.Path, epoch: int | None) -> int:
-    on_disk = checkpoint_epochs(run_dir)
-    if not on_disk:
-        raise RunError(f"{run_dir} has no checkpoint")
-    if epoch is None:
-        return on_disk[-1]
-    if epoch not in on_disk:
-        raise RunError(f"{run_dir} has no checkpoint of epoch {epoch} (on disk: {on_disk})")
-    return epoch
 
 
 # ----------------------------------------------------------------------------- logging
@@ -597,7 +302,7 @@ def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
 def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume: bool,
          max_wall_s: float | None = None, wandb: loggers.WandbSettings | None = None, init_policy=None) -> RunResult:
     t0 = time.perf_counter()
-    mngr = _manager(run_dir, cfg.keep_checkpoints)
+    mngr = checkpoints.manager(run_dir, cfg.keep_checkpoints)
     latest = mngr.latest_step()
     if resume:
         if latest is None:
@@ -607,7 +312,7 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             raise RunError(f"{run_dir} is finished ({latest}/{cfg.num_epochs} epochs, {cfg.total_steps} env steps per "
                            f"seed); nothing to resume. Export it with hybrid-assembly export {run_dir}")
     if resume:
-        meta = read_meta(mngr, latest)
+        meta = checkpoints.read_meta(mngr, latest)
         stored = as_written(meta.get("config", {}))
         if stored != configs.to_dict(cfg):
             a, b = _flat(stored), _flat(configs.to_dict(cfg))
@@ -623,7 +328,7 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
         f"on {ndev} {jax.devices()[0].platform} device(s), {cfg.num_epochs} epochs of {cfg.steps_per_epoch_env} env "
         f"steps per seed")
     if resume:
-        ts, meta = restore_checkpoint(mngr, latest, trainer)
+        ts, meta = checkpoints.restore_checkpoint(mngr, latest, trainer)
         history, start_epoch = meta["history"], int(meta["epoch"])
         wall_offset, first = float(meta["wall_s"]), meta.get("first_target")
         log(f"resuming from epoch {start_epoch} ({history[-1]['env_steps'] if history else 0} env steps per seed)")
@@ -648,7 +353,7 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             first = {"wall_s": wall, "env_steps": 0, "epoch": 0}
         _log_epoch(log, 0, cfg, rows, True, wall)
         writer.epoch(rows)
-        save_policy_snapshot(run_dir, 0, seed_policies(cfg, ts), trainer.env.lead, ts.env_steps)
+        checkpoints.save_policy_snapshot(run_dir, 0, checkpoints.seed_policies(cfg, ts), trainer.env.lead, ts.env_steps)
     progress = _progress_bar(end - start_epoch)
     try:
         for epoch in range(start_epoch + 1, end + 1):
@@ -665,7 +370,8 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             rows = _rows(epoch, wall, sps, m, ev, cfg)
             history.extend(rows)
             if ev is not None:
-                save_policy_snapshot(run_dir, epoch, seed_policies(cfg, ts), trainer.env.lead, ts.env_steps)
+                checkpoints.save_policy_snapshot(run_dir, epoch, checkpoints.seed_policies(cfg, ts), trainer.env.lead,
+                                                 ts.env_steps)
             if ev is not None and first is None:
                 best = max(r["eval_success"] for r in rows)
                 if best >= cfg.success_target:
@@ -679,9 +385,9 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             writer.epoch(rows)
             out_of_time = max_wall_s is not None and wall >= max_wall_s
             if epoch % cfg.checkpoint_every == 0 or epoch == cfg.num_epochs or epoch == end or out_of_time:
-                save_checkpoint(mngr, epoch, ts, {"epoch": epoch, "wall_s": wall, "history": history,
-                                                  "first_target": first, "config": configs.to_dict(cfg)},
-                                policy=seed_policies(cfg, ts), lead=trainer.env.lead)
+                checkpoints.save_checkpoint(mngr, epoch, ts, {"epoch": epoch, "wall_s": wall, "history": history,
+                                                              "first_target": first, "config": configs.to_dict(cfg)},
+                                            policy=checkpoints.seed_policies(cfg, ts), lead=trainer.env.lead)
                 write_csv(run_dir / "metrics.csv", history)
             if out_of_time:
                 log(f"stopping: wall-clock budget of {max_wall_s:.0f} s used (resume with --resume {run_dir})")

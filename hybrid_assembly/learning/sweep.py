@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from hybrid_assembly import configs
-from hybrid_assembly.learning import runs, train
+from hybrid_assembly.learning import checkpoints, runs, train
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,7 +186,7 @@ def run_program(spec_path: pathlib.Path, out: pathlib.Path, v: Variant, tag: str
     """Start, or resume from its last checkpoint, one program of a sweep in this process."""
     d = out / v.name
     prefix = lambda s: log(f"{tag}  {s}")
-    if (d / "config.json").exists() and runs._manager(d, v.config.keep_checkpoints).latest_step() is not None:
+    if (d / "config.json").exists() and checkpoints.manager(d, v.config.keep_checkpoints).latest_step() is not None:
         prefix("resuming")
         runs.resume(d, log=prefix)
     else:
