@@ -8,7 +8,7 @@ from its own layer or the layers below, and the import graph has no cycles.
                                                 uncertainty, and one folder per task
     3 sim              hybrid_assembly/sim/     rollout, scripted paths, env tools, steps/s bench
     4 imitation        hybrid_assembly/imitation/  demos, relabeling, skill, hierarchy, guidance
-    5 learning         hybrid_assembly/learning/   SAC, policy, trainer, runs, sweeps, loggers
+    5 learning         hybrid_assembly/learning/   SAC, policy, trainer, checkpoints, runs, sweeps, loggers
     6 deployment       hybrid_assembly/deployment/ bundles, the CPU deployment wrapper
     7 applications     hybrid_assembly/cli/ (the command line), experiments/
 
@@ -80,6 +80,8 @@ def test_every_module_imports_only_its_layer_or_below():
     assert not bad, "\n".join(bad)
     # Bundles are below the deployment wrapper that loads them (they imported each other once).
     assert "hybrid_assembly.deployment.deploy" not in graph["hybrid_assembly.deployment.bundle"]
+    # The checkpoint store is below the run driver that writes through it.
+    assert "hybrid_assembly.learning.runs" not in graph["hybrid_assembly.learning.checkpoints"]
 
 
 def test_the_import_graph_has_no_cycles():
@@ -118,4 +120,31 @@ def test_the_shared_env_modules_know_no_task_and_tasks_know_no_other_task():
     bad = [f"{m} imports {i}" for m in shared for i in graph[m] if task_of(i) is not None]
     bad += [f"{m} imports {i}" for m in graph if task_of(m) is not None for i in graph[m]
             if task_of(i) not in (None, task_of(m))]
+    assert not bad, "\n".join(bad)
+
+
+def test_no_module_uses_another_modules_private_names():
+    """A name with a leading underscore is its module's own: no other module of the package imports
+    it or reads it as ``module._name`` (a public name says what other modules may rely on)."""
+    mods = {_module_name(p): p for p in _sources()}
+    bad = []
+    for m, path in mods.items():
+        tree = ast.parse(path.read_text())
+        bound = {}  # local name -> the package module it is bound to
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("hybrid_assembly"):
+                for a in node.names:
+                    full = f"{node.module}.{a.name}"
+                    if full in mods:
+                        bound[a.asname or a.name] = full
+                    elif a.name.startswith("_") and not a.name.startswith("__") and node.module != m:
+                        bad.append(f"{m} imports {node.module}.{a.name}")
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name in mods and a.asname:
+                        bound[a.asname] = a.name
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in bound
+                    and bound[node.value.id] != m and node.attr.startswith("_") and not node.attr.startswith("__")):
+                bad.append(f"{m}:{node.lineno} reads {bound[node.value.id]}.{node.attr}")
     assert not bad, "\n".join(bad)
