@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_assembly import configs
+from hybrid_assembly import configs, envs
 from hybrid_assembly.learning import checkpoints, runs, train
 
 
@@ -76,8 +76,6 @@ def load_spec(path: pathlib.Path) -> dict:
     unknown = sorted(set(spec) - set(keys))
     if unknown:
         raise ValueError(f"{path}: unknown keys {unknown} (expected {', '.join(keys)})")
-    from hybrid_assembly import envs
-
     if "task" in spec and spec["task"] not in envs.names():
         raise ValueError(f"{path}: unknown task {spec['task']!r}; choose one of {list(envs.names())}")
     if spec.get("uncertainty", "robust") not in ("robust", "nominal"):
