@@ -5,6 +5,14 @@ about 50x slower on jaxlib 0.10 (a 6-joint chain: 1.3 ms vs 15 us per ``mjx.kine
 batch 64 on 2 cores), so we turn them off there. jaxlib 0.11 no longer knows the flag (and
 XLA aborts on unknown flags), so it is only set for jaxlib 0.10. Set
 ``HYBRID_ASSEMBLY_KEEP_XLA_FLAGS=1`` to leave ``XLA_FLAGS`` untouched.
+
+For the CLI's commands the host's cores also become JAX CPU devices
+(``--xla_force_host_platform_device_count``, one per core the process may use, unless
+``XLA_FLAGS`` sets it): MJX at a small batch runs on one
+thread, so a CPU training run shards its envs and evaluation episodes over these devices as it
+would over GPUs (:func:`hybrid_assembly.learning.train.make_mesh`). On 2 cores this halves the
+evaluation's time (64 robust episodes: about 40-90 s against 140-300 s). A GPU host is
+unaffected: its default devices are the GPUs.
 """
 
 from __future__ import annotations
@@ -23,11 +31,28 @@ def _jaxlib_version() -> tuple[int, ...]:
         return (0, 0)
 
 
-def apply() -> None:
-    if os.environ.get("HYBRID_ASSEMBLY_KEEP_XLA_FLAGS") or _jaxlib_version() >= (0, 11):
+HOST_DEVICES_FLAG = "--xla_force_host_platform_device_count"
+
+
+def host_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def apply(host_devices: bool = False) -> None:
+    """Set this package's ``XLA_FLAGS`` (module docstring) before JAX starts its backend; with
+    ``host_devices`` (the CLI's commands, not an import of the package, which leaves a user's
+    program its one CPU device) also one CPU device per core."""
+    if os.environ.get("HYBRID_ASSEMBLY_KEEP_XLA_FLAGS"):
         return
     flags = os.environ.get("XLA_FLAGS", "")
-    for f in CPU_FLAGS:
+    wanted = [f"{HOST_DEVICES_FLAG}={host_cores()}"] if host_devices else []
+    if _jaxlib_version() < (0, 11):
+        wanted += CPU_FLAGS
+    for f in wanted:
         name = f.split("=")[0]
         if name not in flags:
             flags = (flags + " " + f).strip()

@@ -102,3 +102,32 @@ def test_stored_program_is_loaded_not_traced(tmp_path, monkeypatch):
     assert float(out[1]["sum"]) == float(want[1]["sum"])
     monkeypatch.setenv("HYBRID_ASSEMBLY_PROGRAM_CACHE", "0")
     assert programs.folder() is None and programs.compile("f", f, args, "k1")[1] == "traced"
+
+
+def test_the_cli_makes_one_cpu_device_per_core_and_training_shards_over_them():
+    """The CLI's commands see one CPU device per core (``_xla.apply(host_devices=True)``), a
+    plain import of the package keeps JAX's one, a user's own count wins, and the training mesh
+    takes the most devices its env batch splits over."""
+    script = """
+import os, sys, jax
+import hybrid_assembly.cli
+from hybrid_assembly import _xla
+from hybrid_assembly.learning import train
+print("RESULT", len(jax.devices()), _xla.host_cores(), train.make_mesh(6).devices.size, train.make_mesh(16).devices.size)
+"""
+    def run(xla_flags=None):
+        env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "HYBRID_ASSEMBLY_KEEP_XLA_FLAGS")}
+        env["JAX_PLATFORMS"] = "cpu"
+        if xla_flags is not None:
+            env["XLA_FLAGS"] = xla_flags
+        p = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr[-2000:]
+        return [int(x) for x in p.stdout.split("RESULT")[1].split()]
+
+    devices, cores, m6, m16 = run()
+    assert devices == cores >= 1
+    assert m6 == max(d for d in range(1, cores + 1) if 6 % d == 0)
+    assert m16 == max(d for d in range(1, cores + 1) if 16 % d == 0)
+    if "device_count" not in os.environ.get("XLA_FLAGS", ""):
+        assert len(jax.devices("cpu")) == 1  # this process imported the package, not the CLI
+    assert run("--xla_force_host_platform_device_count=4")[:4:2] == [4, 3]  # the user's count; 6 envs on 3

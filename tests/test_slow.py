@@ -1,12 +1,21 @@
 """Learning at full size, outside CI (``python -m pytest -m slow tests/test_slow.py``).
 
-* The README's main job: ``hybrid-assembly train`` (CPU preset, 12K env steps) within 10
-  minutes on two cores, and ``deploy run`` of its bundle seats in at least half of 8 episodes.
+* The README's main job: ``hybrid-assembly train`` (CPU preset, 12K env steps on the robust
+  distribution), run as a user runs it (its own process, so the CLI's one CPU device per core
+  applies, and an empty compilation cache), within 10 minutes on two cores with the skill
+  training and the compilations; its final policy beats its initial one by at least 25 points
+  on the 64 held-out episodes, its last progress line says so, and ``deploy run`` of its bundle
+  seats in at least half of 8 episodes of the nominal cell.
 * The shipped bundle: ``deploy eval`` over 32 starts seats at least 90 % in MJX and in the CPU
   wrapper, peak force below the fail-safe limit.
 """
 
 import json
+import os
+import re
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -14,11 +23,25 @@ from hybrid_assembly import cli, paths
 
 
 @pytest.mark.slow
-def test_main_job_trains_a_bundle_that_inserts(tmp_path, capsys):
+def test_main_job_learns_within_ten_minutes_and_its_bundle_inserts(tmp_path, capsys):
     run = tmp_path / "train"
-    assert cli.main(["train", "--out", str(run)]) == 0
-    final = json.loads((run / "final.json").read_text())
-    assert final["wall_s"] < 600, final
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "HYBRID_ASSEMBLY_CACHE_DIR": str(tmp_path / "xla")}
+    t = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "train", "--out", str(run)], env=env,
+                       capture_output=True, text=True, timeout=1200)
+    wall = time.perf_counter() - t
+    assert p.returncode == 0, p.stderr[-3000:]
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("seed 0:")]
+    print(p.stdout[-1500:], f"\nwhole command: {wall:.0f} s")
+    assert wall < 600
+    # The last progress line: initial against final policy, each with its interval, and the change.
+    m = re.match(r"seed 0: initial policy ([\d.]+) \[[\d.]+-[\d.]+\].*final policy ([\d.]+) \[[\d.]+-[\d.]+\]"
+                 r".*\(([+-]\d+) points, 64 held-out episodes\)", lines[-1])
+    assert m, lines
+    initial, final, change = float(m[1]), float(m[2]), int(m[3])
+    summary = json.loads((run / "final.json").read_text())["final_eval"]
+    assert summary["success"][0] == pytest.approx(final, abs=0.006)
+    assert final >= initial + 0.25 and change >= 25, lines[-1]
     out = tmp_path / "deploy"
     assert cli.main(["deploy", "run", "--bundle", str(run / "bundle"), "--episodes", "8", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())

@@ -461,10 +461,11 @@ from hybrid_assembly.learning import runs, train
 assert len(jax.devices()) == 4, jax.devices()
 cfg = train.make_config("tiny", {{"skill_path": {str(skill_dir)!r}}})
 try:
-    train.make_mesh(6)
+    train.make_mesh(6, num_devices=4)
     raise SystemExit("6 envs on 4 devices should be refused")
 except ValueError as e:
     assert "does not split" in str(e), e
+assert train.make_mesh(6).devices.size == 3  # by default the most devices that 6 envs split over
 pol, _ = train.trajectory_level(cfg, None)
 tr = train.make_trainer(cfg, train.build_env(cfg, pol, None))
 ts = tr.init(0)

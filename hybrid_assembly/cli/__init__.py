@@ -42,7 +42,7 @@ import tyro
 
 from hybrid_assembly import _xla
 
-_xla.apply()  # before anything below imports JAX
+_xla.apply(host_devices=True)  # before JAX starts: one CPU device per core (hybrid_assembly/_xla.py)
 
 from hybrid_assembly.cli import deploy, env, experiment, imitation, train  # noqa: E402
 from hybrid_assembly.cli.common import CommandFailed, Framework, SkillMethod, Task  # noqa: E402

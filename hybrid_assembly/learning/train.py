@@ -49,14 +49,32 @@ _LOOP = {"loop": True}
 compiled training program (runs that differ only in such fields share one compile)."""
 
 
+TRAIN_MAX_CONTACT_POINTS = 8
+"""``scene.max_contact_points`` of the env training runs and evaluates on: MJX keeps at most 8
+contacts per colliding geom pair. As accurate as all contacts on the accuracy check (HGCIL with
+the base gains on 32 starts: the same success, time, force and return to the second digit,
+docs/results.md) and faster: 2.5-3x on a GPU, and on 2 CPU cores the two training programs
+compile in about 120 s instead of 195 s and the evaluation runs about 1.5x as fast. The
+policy-free baselines, the parity checks and the CPU deployment wrapper (native MuJoCo) keep
+every contact."""
+
+
+def training_env(task: str = "l_insertion", uncertainty: str = "robust") -> env_lib.InsertionConfig:
+    """Task ``task``'s env config on its ``uncertainty`` distribution, as training uses it
+    (:data:`TRAIN_MAX_CONTACT_POINTS`)."""
+    cfg = envs.default_config(task, uncertainty)
+    return dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, max_contact_points=TRAIN_MAX_CONTACT_POINTS))
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines a combined-learning run (written as ``config.json``)."""
 
-    env: env_lib.InsertionConfig = envs.default_config("l_insertion", "robust")
+    env: env_lib.InsertionConfig = training_env("l_insertion", "robust")
     """The task (action space: ``env.action_space``) and the distribution of cells it trains
     and evaluates on (``env.uncertainty``; default the L insertion's ``robust`` one:
-    :func:`make_config` takes another task's, or ``nominal``)."""
+    :func:`make_config` takes another task's, or ``nominal``), at most 8 contacts per geom pair
+    (:data:`TRAIN_MAX_CONTACT_POINTS`)."""
     framework: str = "hgcil"
     """Trajectory framework: hgcil (ours), gcbc, bc, recorded or vanilla (no trajectory learning)."""
     subgoal_every: int = 50
@@ -130,10 +148,11 @@ class TrainConfig:
     which the actor never does (an asymmetric critic): acting and deployment are unchanged.
     On (with ``n_step=5``) since it was the one change of the robust runs that gained
     (docs/learning.md); ``false`` is the paper's symmetric critic."""
-    eval_every: int = dataclasses.field(default=10, metadata=_LOOP)
+    eval_every: int = dataclasses.field(default=30, metadata=_LOOP)
     """Epochs between evaluations (and the last epoch always)."""
-    eval_envs: int = 8
-    """Evaluation episodes (deterministic policy, fixed start poses)."""
+    eval_envs: int = 64
+    """Evaluation episodes (deterministic policy, fixed held-out start poses and cells): 64 give
+    a 95 % interval of about +-12 points at 50 % success (8 episodes: +-30)."""
     checkpoint_every: int = dataclasses.field(default=10, metadata=_LOOP)
     """Epochs between checkpoints (and the last epoch always); with ``eval_every`` equal, every
     evaluated state is on disk for ``export`` to pick the best of."""
@@ -204,7 +223,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 """Starting points, overridable field by field: ``tiny`` (a smoke test of the whole pipeline:
 4 envs, 48 steps, small networks, contacts off so MJX compiles fast; learns nothing), ``cpu``
-(the defaults: 16 envs, 12K env steps, about 6 minutes on 2 CPU cores) and ``gpu`` (1024 envs per seed, 2M env
+(the defaults: 16 envs, 12K env steps, 64 evaluation episodes at the start and the end,
+about 9.5 minutes on 2 CPU cores with the skill and the compilations) and ``gpu`` (1024 envs per seed, 2M env
 steps, 16 updates of 512 per step)."""
 
 
@@ -217,7 +237,7 @@ def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None, ta
 
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-    base = TrainConfig(env=envs.default_config(task, uncertainty))
+    base = TrainConfig(env=training_env(task, uncertainty))
     return configs.override(configs.override(base, PRESETS[preset]), overrides or {})
 
 
@@ -334,13 +354,14 @@ class Trainer(NamedTuple):
 
 
 def make_mesh(num_envs: int, num_devices: int | None = None) -> Mesh:
-    """A 1-D mesh ``("envs",)`` over the first ``num_devices`` local devices (default all);
-    ``num_envs`` must split evenly over them."""
+    """A 1-D mesh ``("envs",)`` over the first ``num_devices`` local devices (default: the most
+    of them that ``num_envs`` splits evenly over); ``num_envs`` must split evenly over them."""
     devices = jax.local_devices()
-    if num_devices is not None:
-        if not 1 <= num_devices <= len(devices):
-            raise ValueError(f"num_devices={num_devices}, but {len(devices)} local devices exist")
-        devices = devices[:num_devices]
+    if num_devices is None:
+        num_devices = max(d for d in range(1, len(devices) + 1) if num_envs % d == 0)
+    if not 1 <= num_devices <= len(devices):
+        raise ValueError(f"num_devices={num_devices}, but {len(devices)} local devices exist")
+    devices = devices[:num_devices]
     if num_envs % len(devices):
         raise ValueError(f"num_envs={num_envs} does not split over {len(devices)} devices; use a multiple of "
                          f"{len(devices)}")
@@ -445,7 +466,10 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         def act(state):
             return pol.act(state.obs)
 
-        res = rollout.run_episodes(v_step, act, v_reset(ts.eval_keys), ep_len)
+        start = v_reset(ts.eval_keys)
+        if cfg.eval_envs % mesh.size == 0:  # the evaluation's episodes split over the devices too
+            start = jax.lax.with_sharding_constraint(start, NamedSharding(mesh, P("envs")))
+        res = rollout.run_episodes(v_step, act, start, ep_len)
         return rollout.summarize(res, genv.dt)
 
     mesh = make_mesh(n, num_devices)
@@ -456,7 +480,10 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
 
     def sharding_of(path, leaf):
         top = path[0].name if hasattr(path[0], "name") else str(path[0])
-        return env_sh if top in ("env_state", "ep_return") and leaf.ndim >= 2 else rep
+        # Empty leaves (a model without equality constraints, ...) stay replicated: XLA hands
+        # them back so, and a sharded spec on them would not match the next call's arguments.
+        split = top in ("env_state", "ep_return") and leaf.ndim >= 2 and math.prod(leaf.shape) > 0
+        return env_sh if split else rep
 
     shardings = jax.tree_util.tree_map_with_path(sharding_of, abstract)
     init_seeds = jax.jit(jax.vmap(init_one), out_shardings=shardings)
