@@ -55,8 +55,10 @@ contacts per colliding geom pair. As accurate as all contacts on the accuracy ch
 the base gains on 32 starts: the same success, time, force and return to the second digit,
 docs/results.md) and faster: 2.5-3x on a GPU, and on 2 CPU cores the two training programs
 compile in about 120 s instead of 195 s and the evaluation runs about 1.5x as fast. The
-policy-free baselines, the parity checks and the CPU deployment wrapper (native MuJoCo) keep
-every contact."""
+initial policy (the base gains) on the quickstart's 64 held-out robust episodes seats 0.28 with
+8 and with all contacts. The policy-free baselines (``experiment baselines``, built by
+:func:`make_config`) measure in this env too; the env's own default, the parity checks and the
+CPU deployment wrapper (native MuJoCo) keep every contact."""
 
 
 def training_env(task: str = "l_insertion", uncertainty: str = "robust") -> env_lib.InsertionConfig:
