@@ -21,7 +21,7 @@ class Train:
     resume: pathlib.Path | None = None
     """Continue the run in this folder from its latest checkpoint (pass no other flags)."""
     preset: Preset = "cpu"
-    """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 12K steps, minutes), 'paper' (16 envs, 100K steps: the paper's budget) or 'gpu' (1024 envs)."""
+    """Starting configuration: 'tiny' (smoke test), 'cpu' (16 envs, 12K steps, minutes), 'paper' (3 seeds x 64 envs, 100K steps per seed: the paper's budget) or 'gpu' (1024 envs)."""
     task: Task = "l_insertion"
     """Task (registered env) whose env config, demonstrations and skill the run starts from."""
     uncertainty: Literal["robust", "nominal"] = "robust"

@@ -217,7 +217,8 @@ PRESETS: dict[str, dict[str, Any]] = {
              "checkpoint_every": 1, "skill.steps": 200, "skill.eval_every": 100, "env.episode_length": 12,
              "env.scene.collisions": False},
     "cpu": {},
-    "paper": {"total_steps": 100_000, "num_seeds": 3, "eval_every": 25, "eval_envs": 32, "checkpoint_every": 25,
+    "paper": {"total_steps": 100_000, "num_seeds": 3, "num_envs": 64, "updates_per_step": 32,
+              "replay_capacity": 102_400, "eval_every": 21, "eval_envs": 64, "checkpoint_every": 7,
               "keep_checkpoints": 10},
     "gpu": {"num_envs": 1024, "total_steps": 2_000_000, "steps_per_epoch": 20, "updates_per_step": 16,
             "sac.batch_size": 512, "learning_starts": 20_480, "replay_capacity": 1_048_576, "eval_every": 5,
@@ -226,8 +227,12 @@ PRESETS: dict[str, dict[str, Any]] = {
 """Starting points, overridable field by field: ``tiny`` (a smoke test of the whole pipeline:
 4 envs, 48 steps, small networks, contacts off so MJX compiles fast; learns nothing), ``cpu``
 (the defaults: 16 envs, 12K env steps, 64 evaluation episodes at the start and the end,
-about 9.5 minutes on 2 CPU cores with the skill and the compilations) and ``gpu`` (1024 envs per seed, 2M env
-steps, 16 updates of 512 per step)."""
+about 9.5 minutes on 2 CPU cores with the skill and the compilations), ``paper`` (the paper's
+budget of 100K env steps per seed, rounded up to whole epochs: 100.8K; 3 vmapped seeds x 64
+envs, 32 updates of 256 per step of 64 envs, evaluated at the start and every 33.6K env steps:
+the recipe whose 6 of 6 seeds end at 0.91-0.98 on one GPU; on 2 CPU cores its 3 seeds take
+70 minutes and end at 0.81 / 0.92 / 0.98, docs/learning.md) and ``gpu`` (1024 envs per seed, 2M env steps, 16 updates of
+512 per step)."""
 
 
 def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None, task: str = "l_insertion",
