@@ -8,6 +8,8 @@
   seats in at least half of 8 episodes of the nominal cell.
 * The shipped bundle: ``deploy eval`` over 32 starts seats at least 90 % in MJX and in the CPU
   wrapper, peak force below the fail-safe limit.
+* The bundle trained on the robust distribution: the same, and ``deploy stress`` (16 episodes
+  per condition) at least 90 % nominal and 80 % under every condition.
 """
 
 import json
@@ -77,3 +79,30 @@ def test_the_bundle_records_the_distribution_it_was_trained_on(tmp_path):
     assert meta["provenance"]["uncertainty"]["friction_range"] == [0.25, 0.45]
     assert meta["env"]["uncertainty"]["friction_range"] == [0.25, 0.45]
     assert bundle.load(out).world_config.uncertainty.nominal
+
+
+@pytest.mark.slow
+def test_robust_bundle_holds_every_stress_condition(tmp_path):
+    """The bundle trained on the robust distribution (``assets/bundles/hgcil_sac_p14_robust``,
+    the final policy of ``train --preset paper``): ``deploy eval`` over 32 starts seats at
+    least 90 % in MJX and in the CPU wrapper, and ``deploy stress`` with 16 episodes per
+    condition seats at least 90 % on the nominal cell and 80 % under every condition, peak
+    force below the 30 N fail-safe (about 15 minutes on 2 cores)."""
+    import csv
+
+    b = paths.ASSETS_DIR / "bundles" / "hgcil_sac_p14_robust"
+    assert cli.main(["deploy", "eval", "--bundle", str(b), "--episodes", "32", "--out", str(tmp_path / "eval")]) == 0
+    s = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    for sim in ("mjx", "cpu_mujoco"):
+        assert s[sim]["success_rate"] >= 0.9, s
+        assert s[sim]["max_peak_force_n"] < 30.0, s
+    assert cli.main(["deploy", "stress", "--bundles", str(b), "--episodes", "16", "--out", str(tmp_path / "stress")]) == 0
+    rows = list(csv.DictReader((tmp_path / "stress" / "stress.csv").open()))
+    by_condition: dict[str, list[dict]] = {}
+    for r in rows:
+        by_condition.setdefault(r["condition"], []).append(r)
+    assert len(by_condition) == 6 and all(len(v) == 16 for v in by_condition.values()), {k: len(v) for k, v in by_condition.items()}
+    for name, eps in by_condition.items():
+        rate = sum(e["success"] == "True" for e in eps) / len(eps)
+        assert rate >= (0.9 if name == "nominal" else 0.8), (name, rate, [e["outcome"] for e in eps])
+        assert max(float(e["peak_force_n"]) for e in eps) < 30.0, name
