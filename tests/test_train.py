@@ -75,6 +75,19 @@ def test_config_round_trip_and_overrides():
     assert c.env.policy_dt == pytest.approx(c.skill.policy_dt)
 
 
+def test_the_paper_preset_is_the_measured_gpu_recipe():
+    """``--preset paper`` trains what the GPU sweep of the defaults runs (the recipe whose
+    seeds docs/learning.md reports): the same envs, updates and replay, the paper's 100K env
+    steps in whole epochs, and evaluations at 33.6K / 67.2K / 100.8K (``eval_every`` epochs)."""
+    spec = json.loads((pathlib.Path(__file__).parents[1] / "experiments" / "l_robust_defaults_gpu.json").read_text())
+    cfg, gpu = train.make_config("paper"), train.make_config(spec["preset"], spec["base"])
+    for field in ("num_envs", "updates_per_step", "replay_capacity", "steps_per_epoch", "total_steps", "eval_every",
+                  "n_step", "privileged_critic", "sac", "learning_starts"):
+        assert getattr(cfg, field) == getattr(gpu, field), field
+    assert cfg.num_seeds == 3 and cfg.num_epochs * cfg.steps_per_epoch_env == 100_800
+    assert [e for e in range(cfg.num_epochs + 1) if e % cfg.eval_every == 0] == [0, 21, 42, 63]
+
+
 def test_a_checkpoint_config_without_the_scene_tag_resumes():
     """Run folders written before scenes carried their task tag: the checkpoint's stored config
     reads back as the config that config.json holds (so a resume accepts it), for every task."""
