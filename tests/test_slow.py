@@ -87,7 +87,7 @@ def test_robust_bundle_holds_every_stress_condition(tmp_path):
     the final policy of ``train --preset paper``): ``deploy eval`` over 32 starts seats at
     least 90 % in MJX and in the CPU wrapper, and ``deploy stress`` with 16 episodes per
     condition seats at least 90 % on the nominal cell and 80 % under every condition, peak
-    force below the 30 N fail-safe (about 15 minutes on 2 cores)."""
+    force below the 30 N fail-safe (606 s on 2 cores)."""
     import csv
 
     b = paths.ASSETS_DIR / "bundles" / "hgcil_sac_p14_robust"
