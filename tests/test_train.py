@@ -81,9 +81,11 @@ def test_the_paper_preset_is_the_measured_gpu_recipe():
     steps in whole epochs, and evaluations at 33.6K / 67.2K / 100.8K (``eval_every`` epochs)."""
     spec = json.loads((pathlib.Path(__file__).parents[1] / "experiments" / "l_robust_defaults_gpu.json").read_text())
     cfg, gpu = train.make_config("paper"), train.make_config(spec["preset"], spec["base"])
-    for field in ("num_envs", "updates_per_step", "replay_capacity", "steps_per_epoch", "total_steps", "eval_every",
-                  "n_step", "privileged_critic", "sac", "learning_starts"):
-        assert getattr(cfg, field) == getattr(gpu, field), field
+    # The fields the sweep sets itself (the others it takes from this preset, so comparing them
+    # would check nothing); evaluation size and checkpointing differ by design (256 on a GPU).
+    ours, theirs = configs.field_paths(cfg), configs.field_paths(gpu)
+    for field in sorted(set(spec["base"]) - {"eval_envs", "checkpoint_every", "keep_checkpoints", "skill_path"}):
+        assert ours[field] == theirs[field], field
     assert cfg.num_seeds == 3 and cfg.num_epochs * cfg.steps_per_epoch_env == 100_800
     assert [e for e in range(cfg.num_epochs + 1) if e % cfg.eval_every == 0] == [0, 21, 42, 63]
 
