@@ -319,6 +319,53 @@ def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path, monkeypat
     with pytest.raises(bundle.BundleError, match="no bundle.json"):
         bundle.load(tmp_path)
 
+def test_an_older_run_folder_is_migrated_then_exported_as_a_copy(full_run, tmp_path, monkeypatch):
+    """A run of a version before the policy store (checkpoints without a policy item, no
+    snapshots) is refused by export with the migration command; after `checkpoint migrate`
+    export copies the same policy as the current run's, with no trainer built."""
+    import shutil
+
+    from hybrid_assembly.cli import main
+    from hybrid_assembly.learning import migrate
+
+    run_dir, _ = full_run
+    old = tmp_path / "old"
+    shutil.copytree(run_dir / "full", old, ignore=shutil.ignore_patterns("policies", "bundle"))
+    for e in checkpoints.checkpoint_epochs(old):
+        shutil.rmtree(old / "checkpoints" / str(e) / "policy")
+        f = old / "checkpoints" / str(e) / "meta" / "metadata"
+        meta = json.loads(f.read_text())
+        del meta["policy"]
+        f.write_text(json.dumps(meta))
+    assert migrate.needs_migration(old) == [f"the policies of checkpoint {e}" for e in checkpoints.checkpoint_epochs(old)]
+    with pytest.raises(bundle.BundleError, match="hybrid-assembly checkpoint migrate"):
+        bundle.export_run(old, tmp_path / "b_old", log=lambda s: None)
+    assert main(["checkpoint", "migrate", str(old), "--check"]) == 1
+    m = migrate.migrate(old, log=lambda s: None)
+    assert m.snapshots == tuple(checkpoints.checkpoint_epochs(old)) and not m.reference
+    assert migrate.needs_migration(old) == [] and main(["checkpoint", "migrate", str(old), "--check"]) == 0
+    assert not migrate.migrate(old, log=lambda s: None).changed  # idempotent
+    monkeypatch.setattr(runs, "get_trainer", lambda *a, **k: pytest.fail("export built a trainer"))
+    monkeypatch.setattr(train, "load_demos", lambda *a, **k: pytest.fail("export loaded the demonstrations"))
+    b_old = bundle.load(bundle.export_run(old, tmp_path / "b_old", log=lambda s: None))
+    b_new = bundle.load(bundle.export_run(run_dir / "full", tmp_path / "b_new", log=lambda s: None))
+    assert b_old.meta["provenance"]["epoch"] == b_new.meta["provenance"]["epoch"] == 3
+    assert b_old.meta["policy_sha256"] == b_new.meta["policy_sha256"]
+
+
+def test_the_reference_trajectory_is_saved_in_the_run_folder(tmp_path, monkeypatch):
+    """A framework that tracks the recorded reference saves it at the run's start; reading it
+    back needs no demonstrations."""
+    cfg = tiny_config(framework="recorded")
+    _, ref = train.trajectory_level(cfg, tmp_path)
+    saved = np.load(tmp_path / train.REFERENCE_FILE)
+    np.testing.assert_array_equal(saved, ref)
+    assert saved.shape[1] == 6 and saved.dtype == np.float32
+    monkeypatch.setattr(train, "load_demos", lambda *a, **k: pytest.fail("loaded the demonstrations again"))
+    _, again = train.trajectory_level(cfg, tmp_path)
+    np.testing.assert_array_equal(again, ref)
+
+
 
 def test_cli_train_resume_and_export(full_run, tmp_path, capsys):
     from hybrid_assembly import cli

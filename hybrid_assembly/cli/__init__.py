@@ -54,6 +54,7 @@ COMMANDS = {
     ("export",): (train.Export, train.cmd_export),
     ("sweep",): (train.Sweep, train.cmd_sweep),
     ("checkpoint", "show"): (train.CheckpointShow, train.cmd_checkpoint_show),
+    ("checkpoint", "migrate"): (train.CheckpointMigrate, train.cmd_checkpoint_migrate),
     ("env", "info"): (env.EnvInfo, env.cmd_env_info),
     ("env", "rollout"): (env.EnvRollout, env.cmd_env_rollout),
     ("bench", "env"): (env.BenchEnv, env.cmd_bench_env),

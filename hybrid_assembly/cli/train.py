@@ -71,6 +71,16 @@ class Export:
 
 
 @dataclasses.dataclass(frozen=True)
+class CheckpointMigrate:
+    """Bring a run folder of an older version up to today's format, so that export copies it."""
+
+    run: tyro.conf.Positional[pathlib.Path]
+    """Run folder written by 'train' (checkpoints are read, never rewritten)."""
+    check: bool = False
+    """Only list what is missing; exit 1 if anything is."""
+
+
+@dataclasses.dataclass(frozen=True)
 class CheckpointShow:
     """List a run checkpoint's arrays by tree-path name, shape and dtype (statistics with --values), without the trainer."""
 
@@ -158,6 +168,17 @@ def cmd_export(a: Export) -> int:
     from hybrid_assembly.deployment import bundle
 
     bundle.export_run(a.run, a.out, a.seed, epoch=a.epoch)
+    return 0
+
+
+def cmd_checkpoint_migrate(a: CheckpointMigrate) -> int:
+    from hybrid_assembly.learning import migrate
+
+    if a.check:
+        missing = migrate.needs_migration(a.run)
+        print(f"{a.run}: " + (f"missing {', '.join(missing)}" if missing else "current"))
+        return 1 if missing else 0
+    migrate.migrate(a.run)
     return 0
 
 

@@ -226,6 +226,11 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     evaluation at that epoch. The evaluation starts used for this choice are the trainer's
     (``train.eval_keys``), so the bundle's ``deploy eval`` starts (other keys) give an
     unbiased figure for the chosen policy.
+
+    Export copies what the run saved (the policy item or snapshot, ``skill/``, the reference
+    file) and checks it; it builds no trainer. A run folder of an older version that lacks one
+    of these is a :class:`BundleError` naming ``hybrid-assembly checkpoint migrate``
+    (:mod:`hybrid_assembly.learning.migrate`).
     """
     from hybrid_assembly.envs import cell
     from hybrid_assembly.learning import checkpoints, runs, train
@@ -260,24 +265,26 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     if seed is None:
         seed = int(max(evals, key=score)["seed"]) if evals else seeds[0]
     i = seeds.index(seed)
-    # The trajectory level as the run used it: its saved skill, or the recorded reference.
+    # The trajectory level as the run saved it (its skill, its reference) and the checkpoint's
+    # own policy item or snapshot: a copy, no trainer, no demonstrations.
+    migrate_hint = f"run `hybrid-assembly checkpoint migrate {run_dir}` once to bring it up to date"
     method = guidance.SKILL_METHOD.get(cfg.framework)
     skill_dir = run_dir / "skill"
     if method is not None and not (skill_dir / "skill.msgpack").exists():
         raise BundleError(f"{run_dir} has no skill/ folder, which its {cfg.framework} policy needs")
     pol = skill_lib.load(skill_dir) if method is not None else None
-    reference = (train.reference_trajectory(train.load_demos(cfg)[0], cfg.env.policy_dt)
-                 if guidance.TABLE[cfg.framework].needs_reference else None)
-    try:  # the checkpoint's own policy item: a copy, no trainer
+    reference = None
+    if guidance.TABLE[cfg.framework].needs_reference:
+        ref_file = run_dir / train.REFERENCE_FILE
+        if not ref_file.exists():
+            raise BundleError(f"{run_dir} has no {train.REFERENCE_FILE} (written by an older version); {migrate_hint}")
+        reference = np.load(ref_file)
+    try:
         _, policies, pmeta = checkpoints.load_policies(run_dir, epoch)
-        policy = jax.tree.map(lambda x: x[i], policies)
-        lead, env_steps = float(pmeta["lead"]), int(pmeta["env_steps"][i])
-    except checkpoints.RunError:  # a checkpoint of an older version: restore the whole state
-        log(f"{run_dir} epoch {epoch} predates the policy item: restoring the whole training state to read it")
-        trainer = runs.get_trainer(cfg, pol, reference)
-        ts, _ = checkpoints.restore_checkpoint(checkpoints.manager(run_dir, cfg.keep_checkpoints), epoch, trainer)
-        policy = jax.tree.map(lambda x: jax.device_get(x)[i], checkpoints.seed_policies(cfg, ts))
-        lead, env_steps = trainer.env.lead, int(jax.device_get(ts.env_steps)[i])
+    except checkpoints.RunError as e:
+        raise BundleError(f"{e}; {migrate_hint}") from None
+    policy = jax.tree.map(lambda x: x[i], policies)
+    lead, env_steps = float(pmeta["lead"]), int(pmeta["env_steps"][i])
     latest = epoch
     ev = next((r for r in evals if r["seed"] == seed), None)
     out = pathlib.Path(out) if out else run_dir / "bundle"

@@ -529,11 +529,34 @@ def reference_trajectory(train_demos, dt: float) -> np.ndarray:
     return np.asarray(demos_io.resample(train_demos[0], dt).pose, np.float32)
 
 
+REFERENCE_FILE = "reference.npy"
+"""A run folder's recorded reference trajectory (frameworks that track one), written at its start."""
+
+
 def trajectory_level(cfg: TrainConfig, run_dir: pathlib.Path | None, log: Callable[[str], None] = print):
-    """The skill policy (trained, loaded, or reused from ``run_dir/skill``) and reference."""
+    """The skill policy (trained, loaded, or reused from ``run_dir/skill``) and reference.
+
+    With a ``run_dir`` both are saved there the first time (``skill/``, :data:`REFERENCE_FILE`)
+    and read back from there afterwards, so a resume, ``export`` and deployment use exactly what
+    training used, without the demonstrations."""
     method = guidance.SKILL_METHOD.get(cfg.framework)
-    train_demos, val_demos = load_demos(cfg)
-    reference = reference_trajectory(train_demos, cfg.env.policy_dt) if guidance.TABLE[cfg.framework].needs_reference else None
+    demos = None
+
+    def get_demos():
+        nonlocal demos
+        demos = load_demos(cfg) if demos is None else demos
+        return demos
+
+    reference = None
+    if guidance.TABLE[cfg.framework].needs_reference:
+        saved_ref = run_dir / REFERENCE_FILE if run_dir is not None else None
+        if saved_ref is not None and saved_ref.exists():
+            reference = np.load(saved_ref)
+        else:
+            reference = reference_trajectory(get_demos()[0], cfg.env.policy_dt)
+            if saved_ref is not None:
+                saved_ref.parent.mkdir(parents=True, exist_ok=True)
+                np.save(saved_ref, reference)
     if method is None:
         return None, reference
     saved = run_dir / "skill" if run_dir is not None else None
@@ -543,6 +566,7 @@ def trajectory_level(cfg: TrainConfig, run_dir: pathlib.Path | None, log: Callab
         pol = skill.load(pathlib.Path(cfg.skill_path))
     else:
         scfg = dataclasses.replace(cfg.skill, method=method)
+        train_demos, val_demos = get_demos()
         log(f"training the {method} skill policy ({scfg.steps} steps) on {len(train_demos)} demos ...")
         pol, hist = skill.train(scfg, train_demos, val_demos, log=lambda s: None)
         log(f"  best validation loss {hist['best_val_loss']:.3e}")
