@@ -474,6 +474,80 @@ def test_sweep_parallel_jobs_and_partial_collection(tmp_path, full_run):
     assert "recorded (partial" in final and "hgcil," in final and "gcbc" not in final
 
 
+def test_sweep_shares_are_disjoint_and_collect_tabulates_them(tmp_path, full_run):
+    """`--shard I/N` splits a sweep into N disjoint shares that cover it (the same on every
+    machine); `--collect` writes the table of whatever finished, from any share."""
+    import shutil
+
+    from hybrid_assembly import cli
+    from hybrid_assembly.learning import sweep
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "experiments"
+    vs = sweep.expand(sweep.load_spec(root / "result1_paper_gpu.json"))
+    for n in (1, 2, 3, len(vs), len(vs) + 2):
+        shares = [[v.name for v in sweep.shard(vs, i, n)] for i in range(n)]
+        flat = [x for sh in shares for x in sh]
+        assert sorted(flat) == sorted(v.name for v in vs) and len(set(flat)) == len(vs)  # disjoint, covering
+        assert max(map(len, shares)) - min(map(len, shares)) <= 1  # balanced
+        assert shares == [[v.name for v in sweep.shard(sweep.expand(sweep.load_spec(root / "result1_paper_gpu.json")), i, n)]
+                          for i in range(n)]  # deterministic
+    assert sweep.parse_shard("1/4") == (1, 4)
+    for bad in ("4/4", "-1/2", "1", "a/b", "0/0"):
+        with pytest.raises(ValueError, match="--shard"):
+            sweep.parse_shard(bad)
+    # Collect: two programs "finished" by two shares (copies of a finished run), one not.
+    run_dir, _ = full_run
+    spec = {"preset": "tiny", "grid": {"seed": [0, 2, 4]}}
+    f = tmp_path / "sw.json"
+    f.write_text(json.dumps(spec))
+    out = tmp_path / "sw"
+    names = [v.name for v in sweep.expand(sweep.load_spec(f))]
+    assert names == ["base_seed=0", "base_seed=2", "base_seed=4"]
+    for name in names[:2]:
+        shutil.copytree(run_dir / "full", out / name, ignore=shutil.ignore_patterns("checkpoints", "policies"))
+    lines = []
+    sweep.collect_all(f, out, log=lines.append)
+    rows = (out / "results.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[1].startswith("base_seed=0,") and rows[2].startswith("base_seed=2,")
+    assert any("not finished" in s and "base_seed=4" in s for s in lines) and (out / "summary.png").exists()
+    assert cli.main(["sweep", str(f), "--out", str(out), "--collect", "--shard", "0/2"]) == 2
+    assert cli.main(["sweep", str(f), "--out", str(out), "--shard", "2/2"]) == 2
+    assert cli.main(["sweep", str(f), "--out", str(tmp_path / "none"), "--collect"]) == 2
+
+
+@pytest.mark.slow  # two training processes (about 3 minutes on 2 cores)
+def test_two_sweep_shares_in_two_processes_match_one_process(tmp_path, full_run):
+    """Two shares of one sweep, each its own process at the same time, write the programs
+    (and, collected, the table) that one process running the whole sweep writes."""
+    import csv
+    import subprocess
+    import sys
+
+    from hybrid_assembly.learning import sweep
+
+    run_dir, _ = full_run
+    spec = {"base": {**{k: list(v) if isinstance(v, tuple) else v for k, v in TINY.items()},
+                     "skill_path": str(run_dir / "full" / "skill")}, "grid": {"seed": [0, 2]}}
+    f = tmp_path / "sweep.json"
+    f.write_text(json.dumps(spec))
+    one = sweep.run(f, tmp_path / "one", log=lambda s: None)
+    procs = [subprocess.Popen([sys.executable, "-m", "hybrid_assembly.cli", "sweep", str(f), "--out", str(tmp_path / "two"),
+                               "--shard", f"{i}/2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for i in range(2)]
+    outs = [p.communicate(timeout=900)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    assert "1 of 2 programs" in outs[0] and "share 0 of 2" in outs[0] and "share 1 of 2" in outs[1]
+    assert not (tmp_path / "two" / "results.csv").exists()
+    sweep.collect_all(f, tmp_path / "two", log=lambda s: None)
+    read = lambda d: list(csv.DictReader(open(d / "results.csv")))
+    a, b = read(one), read(tmp_path / "two")
+    assert [r["program"] for r in a] == [r["program"] for r in b] == ["base_seed=0", "base_seed=2"]
+    for ra, rb in zip(a, b):
+        for k in ra:
+            if k.startswith("eval_"):
+                np.testing.assert_allclose(float(ra[k]), float(rb[k]), rtol=1e-4, atol=1e-6, err_msg=k)
+
+
 @pytest.mark.slow
 def test_sweep_groups_seeds_and_resumes(tmp_path, full_run):
     from hybrid_assembly.learning import sweep

@@ -108,6 +108,11 @@ class Sweep:
     """Programs at once, each in its own process on the same device (a GPU at small batches)."""
     table: bool = True
     """Write the results table at the end (--no-table: what the parallel children do)."""
+    shard: str | None = None
+    """I/N: run share I (0-based) of N, for N machines on one file system (a SLURM array:
+    scripts/slurm_sweep.sh); no table, --collect writes it once all shares are done."""
+    collect: bool = False
+    """Train nothing: write results.csv and summary.png of every finished program in the folder."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,7 +204,13 @@ def cmd_checkpoint_show(a: CheckpointShow) -> int:
 def cmd_sweep(a: Sweep) -> int:
     from hybrid_assembly.learning import sweep
 
-    sweep.run(a.config, a.out, only=a.only, jobs=a.jobs, table=a.table)
+    if a.collect:
+        if a.shard is not None or a.only:
+            raise ValueError("--collect tabulates the whole sweep folder; pass it without --shard or --only")
+        sweep.collect_all(a.config, a.out)
+        return 0
+    share = sweep.parse_shard(a.shard) if a.shard is not None else None
+    sweep.run(a.config, a.out, only=a.only, jobs=a.jobs, table=a.table, share=share)
     return 0
 
 

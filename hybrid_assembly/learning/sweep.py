@@ -26,7 +26,10 @@ the same command after a crash continues where it stopped. At the end: ``results
 (one row per seed) and ``summary.png`` (final evaluation success and return per variant).
 
 ``only`` runs the programs whose names contain one of its strings (the others are left as
-they are); ``jobs > 1`` runs that many programs at once, each in its own process on the same
+they are); ``shard=(i, n)`` runs share ``i`` of ``n`` (:func:`shard`: every ``n``-th program of
+the sweep's order, from the ``i``-th), so ``n`` machines sharing a file system (a SLURM array,
+``scripts/slurm_sweep.sh``) run one sweep between them, and :func:`collect_all` (``sweep FILE
+--collect``) writes the table of all shares once they are done; ``jobs > 1`` runs that many programs at once, each in its own process on the same
 device (:func:`run_parallel`): at the paper's 16 envs a program leaves a GPU mostly idle
 (latency-bound) and compiles on one host core, so several fit side by side. Programs not
 finished when the table is written (a sweep cut by a time limit) are listed and left out of
@@ -40,6 +43,7 @@ import dataclasses
 import itertools
 import json
 import math
+import os
 import pathlib
 from collections.abc import Callable
 from typing import Any
@@ -140,21 +144,53 @@ def select(variants: list[Variant], only: tuple[str, ...] | list[str] = ()) -> l
     return [v for v in variants if any(o == v.name or (o not in names and o in v.name) for o in only)]
 
 
+def parse_shard(text: str) -> tuple[int, int]:
+    """``"I/N"`` -> ``(I, N)``: share ``I`` (0-based, as ``SLURM_ARRAY_TASK_ID`` of ``--array=0-N-1``) of ``N``."""
+    try:
+        i, n = (int(x) for x in str(text).split("/"))
+    except ValueError:
+        raise ValueError(f"--shard takes I/N (share I of N, 0 <= I < N), got {text!r}") from None
+    if n < 1 or not 0 <= i < n:
+        raise ValueError(f"--shard {text}: I must be in 0..N-1 and N at least 1")
+    return i, n
+
+
+def shard(variants: list[Variant], i: int, n: int) -> list[Variant]:
+    """Share ``i`` of ``n`` of a sweep's programs: every ``n``-th of them in the sweep's own
+    order (:func:`expand`, fixed by the file), starting from the ``i``-th. The ``n`` shares are
+    disjoint, cover the sweep, and every machine computes the same ones."""
+    if n < 1 or not 0 <= i < n:
+        raise ValueError(f"share {i} of {n}: need 0 <= i < n")
+    return variants[i::n]
+
+
+def _write_atomic(path: pathlib.Path, text: str) -> None:
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # shares may write it at once
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
 def run(spec_path: pathlib.Path, out: pathlib.Path | None = None, log: Callable[[str], None] = print,
-        only: tuple[str, ...] | list[str] = (), jobs: int = 1, table: bool = True) -> pathlib.Path:
+        only: tuple[str, ...] | list[str] = (), jobs: int = 1, table: bool = True,
+        share: tuple[int, int] | None = None) -> pathlib.Path:
     """Run (or continue) a sweep, or the programs of it that ``only`` names, ``jobs`` at a time,
     then write the table of the finished ones (unless ``table`` is False); returns the sweep
-    folder."""
+    folder. ``share=(i, n)`` runs only that share (:func:`shard`) and writes no table: all
+    shares' table is :func:`collect_all`'s."""
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     spec = load_spec(spec_path)
     out = pathlib.Path(out or spec.get("out") or "runs/sweep")
     variants = expand(spec)
     chosen = select(variants, only)
+    if share is not None:
+        mine = {v.name for v in shard(variants, *share)}
+        chosen = [v for v in chosen if v.name in mine]
     out.mkdir(parents=True, exist_ok=True)
-    (out / "sweep.json").write_text(json.dumps({"spec": spec, "programs": [v.name for v in variants]}, indent=1))
+    _write_atomic(out / "sweep.json", json.dumps({"spec": spec, "programs": [v.name for v in variants]}, indent=1))
     n_runs = sum(v.config.num_seeds for v in chosen)
     log(f"sweep {spec_path}: {len(chosen)} of {len(variants)} programs ({n_runs} seeded runs) into {out}"
+        + (f", share {share[0]} of {share[1]}" if share is not None else "")
         + (f", {jobs} at a time" if jobs > 1 else ""))
     todo = []
     for v in chosen:
@@ -168,8 +204,26 @@ def run(spec_path: pathlib.Path, out: pathlib.Path | None = None, log: Callable[
     else:
         for tag, v in todo:
             run_program(spec_path, out, v, tag, log)
+    if share is not None:
+        log(f"sweep: share {share[0]}/{share[1]} done; once every share is, `hybrid-assembly sweep {spec_path} "
+            f"--out {out} --collect` writes the table")
+        return out
     if not table:
         return out
+    return _table(out, variants, log)
+
+
+def collect_all(spec_path: pathlib.Path, out: pathlib.Path | None = None, log: Callable[[str], None] = print) -> pathlib.Path:
+    """The table (``results.csv``, ``summary.png``) of every finished program of the sweep in
+    ``out``, whichever machine or share ran it; trains nothing."""
+    spec = load_spec(spec_path)
+    out = pathlib.Path(out or spec.get("out") or "runs/sweep")
+    if not out.is_dir():
+        raise ValueError(f"sweep folder {out} not found (run the sweep, or its shares, first)")
+    return _table(out, expand(spec), log)
+
+
+def _table(out: pathlib.Path, variants: list[Variant], log: Callable[[str], None]) -> pathlib.Path:
     rows = collect(out, variants, log)
     if rows:
         write_table(out / "results.csv", rows)
