@@ -316,7 +316,9 @@ class InsertionEnv(brax_base.Env):
         self._config = cfg
         self._space = action_spaces.get_action_space(cfg.action_space)
         self._mj_model = cell.build_model(cfg.scene)
-        self.sys = mjx.put_model(self._mj_model)
+        # On this process's first device: MJX's default, jax.devices()[0], is process 0's in a
+        # multi-process run, and a program may not close over another process's arrays.
+        self.sys = mjx.put_model(self._mj_model, device=jax.local_devices()[0])
         m = self._mj_model
         self._part_site = m.site("part_nominal").id
         self._true_part_site = m.site("part").id

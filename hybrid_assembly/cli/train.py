@@ -150,8 +150,9 @@ def _train_overrides(a: Train) -> dict:
 
 def cmd_train(a: Train) -> int:
     from hybrid_assembly.deployment import bundle
-    from hybrid_assembly.learning import loggers, runs, train
+    from hybrid_assembly.learning import distributed, loggers, runs, train
 
+    distributed.initialize()  # one of several processes (a SLURM step, JAX_COORDINATOR_ADDRESS): docs/scaling.md
     wb = loggers.WandbSettings(project=a.wandb_project, mode=a.wandb_mode) if a.wandb else None
     if a.resume is not None:
         if (_train_overrides(a) or a.preset != "cpu" or a.out != pathlib.Path("runs/train")
@@ -164,7 +165,7 @@ def cmd_train(a: Train) -> int:
         # another task's policy is accepted here, as an initialisation
         init = bundle.load_init_policy(cfg.init_policy) if cfg.init_policy is not None else None
         res = runs.start(cfg, a.out, command=dataclasses.asdict(a) | {"argv": sys.argv}, wandb=wb, init_policy=init)
-    if res.finished and a.export:
+    if res.finished and a.export and distributed.is_primary():
         bundle.export_run(res.run_dir)
     return 0
 
@@ -215,7 +216,9 @@ def cmd_sweep(a: Sweep) -> int:
 
 
 def cmd_bench_train(a: BenchTrain) -> int:
-    from hybrid_assembly.learning import bench_train, train
+    from hybrid_assembly.learning import bench_train, distributed, train
+
+    distributed.initialize()
 
     bench_train.run(train.make_config(a.preset, assignments(a.set)), a.budget_s, a.out, brax=a.brax, tag=a.tag,
                     run_dir=a.run_dir)

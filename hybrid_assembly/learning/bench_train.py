@@ -81,7 +81,20 @@ def run_brax(cfg: train.TrainConfig, num_timesteps: int, num_evals: int, log=pri
 
 def run(cfg: train.TrainConfig, budget_s: float, out: pathlib.Path | None, brax: bool = True, tag: str = "",
         log=print, run_dir: pathlib.Path | None = None) -> list[dict]:
-    """Both trainers, one after the other; ``run_dir`` keeps our run (checkpoints, metrics) on disk."""
+    """Both trainers, one after the other; ``run_dir`` keeps our run (checkpoints, metrics) on disk.
+
+    In a multi-process run (:mod:`~hybrid_assembly.learning.distributed`) only ours runs, in
+    ``run_dir`` (a folder every process sees), and the primary process logs and writes ``out``."""
+    import jax
+
+    from hybrid_assembly.learning import distributed
+
+    if jax.process_count() > 1:
+        if run_dir is None or brax:
+            raise ValueError("bench train over several processes times our trainer alone: pass --no-brax and a "
+                             "--run-dir on a file system every process shares")
+        log = distributed.primary_log(log)
+        out = out if distributed.is_primary() else None
     info = bench.environment_info()
     log(f"bench train on {info['device']}: {cfg.framework}+SAC {cfg.env.action_space}, {cfg.num_envs} envs, "
         f"budget {budget_s:.0f} s per trainer")

@@ -108,9 +108,10 @@ class WandbLogger:
 class Loggers:
     """All of a run's loggers behind one call per event."""
 
-    def __init__(self, run_dir: pathlib.Path, wandb: WandbSettings | None = None):
-        self._all = [TensorBoardLogger(run_dir)]
-        if wandb is not None:
+    def __init__(self, run_dir: pathlib.Path, wandb: WandbSettings | None = None, enabled: bool = True):
+        """``enabled=False``: log nothing (the processes of a multi-process run but the first)."""
+        self._all = [TensorBoardLogger(run_dir)] if enabled else []
+        if wandb is not None and enabled:
             try:
                 self._all.append(WandbLogger(run_dir, wandb))
             except BaseException:

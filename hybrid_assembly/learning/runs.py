@@ -39,7 +39,7 @@ import numpy as np
 
 from hybrid_assembly import configs, envs
 from hybrid_assembly.imitation import skill
-from hybrid_assembly.learning import checkpoints, loggers, programs, train
+from hybrid_assembly.learning import checkpoints, distributed, loggers, programs, train
 from hybrid_assembly.learning.checkpoints import RunError  # what start and resume raise
 from hybrid_assembly.sim import bench
 
@@ -233,12 +233,19 @@ def start(cfg: train.TrainConfig, out: pathlib.Path, log: Callable[[str], None] 
             train.check_init_policy(cfg, init_policy, env.observation_size, env.action_size)
         except ValueError as e:
             raise RunError(f"{cfg.init_policy}: {e}") from None
+    # Every process of a multi-process run has checked (none sees the primary's config.json).
+    distributed.barrier("run-start-checked")
+    if distributed.is_primary():
+        _write_config(out, cfg, command)
+    return _run(cfg, out, log, max_epochs, resume=False, max_wall_s=max_wall_s, wandb=wandb, init_policy=init_policy)
+
+
+def _write_config(out: pathlib.Path, cfg: train.TrainConfig, command: dict | None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     info = bench.environment_info()
     (out / "config.json").write_text(json.dumps({"format": RUN_FORMAT, "version": RUN_VERSION,
                                                  "config": configs.to_dict(cfg), "command": command or {},
                                                  "environment": info}, indent=1, default=str))
-    return _run(cfg, out, log, max_epochs, resume=False, max_wall_s=max_wall_s, wandb=wandb, init_policy=init_policy)
 
 
 def resume(run_dir: pathlib.Path, log: Callable[[str], None] = print, max_epochs: int | None = None,
@@ -278,7 +285,9 @@ def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
         log(f"compiling the training epoch ({cfg.steps_per_epoch} steps of {cfg.num_envs} envs x {cfg.num_seeds} "
             f"seed(s), {cfg.updates_per_step} updates each) and the evaluation ({cfg.eval_envs} episodes) with XLA ...")
         pkey = _PROGRAM_KEYS.get(key)
-        if pkey is None:  # a trainer not built by get_trainer: nothing to key a stored module by
+        # A trainer not built by get_trainer has nothing to key a stored module by; a
+        # multi-process program is compiled in every process (no stored modules across hosts).
+        if pkey is None or jax.process_count() > 1:
             tc = time.perf_counter()
             run_epoch = trainer.epoch.lower(ts).compile()
             log(f"  training epoch compiled in {time.perf_counter() - tc:.0f} s")
@@ -302,6 +311,8 @@ def _compiled(trainer: train.Trainer, ts, cfg: train.TrainConfig, log):
 def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume: bool,
          max_wall_s: float | None = None, wandb: loggers.WandbSettings | None = None, init_policy=None) -> RunResult:
     t0 = time.perf_counter()
+    primary = distributed.is_primary()
+    log = distributed.primary_log(log)
     mngr = checkpoints.manager(run_dir, cfg.keep_checkpoints)
     latest = mngr.latest_step()
     if resume:
@@ -319,9 +330,15 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             raise RunError(f"{run_dir}: the checkpoint was written by a different config than config.json "
                            f"(fields differ: {diff}); it cannot be resumed")
+    # The primary process trains (or reads) the skill and reference and saves them in the run
+    # folder; the others read them from there, so every process compiles the same program.
+    if not primary:
+        distributed.barrier("run-trajectory-level")
     pol, reference = train.trajectory_level(cfg, run_dir, log)
-    if pol is not None and not (run_dir / "skill" / "skill.msgpack").exists():
-        skill.save(pol, run_dir / "skill")
+    if primary:
+        if pol is not None and not (run_dir / "skill" / "skill.msgpack").exists():
+            skill.save(pol, run_dir / "skill")
+        distributed.barrier("run-trajectory-level")
     trainer = get_trainer(cfg, pol, reference)
     ndev = len(trainer.mesh.devices.ravel())
     log(f"run {run_dir}: {cfg.framework} + SAC, {cfg.env.action_space}, {cfg.num_seeds} seed(s) x {cfg.num_envs} envs "
@@ -338,7 +355,7 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             ts = jax.device_put(train.start_from(cfg, ts, init_policy), trainer.shardings)
             log(f"SAC's actor and normaliser start from {cfg.init_policy}")
         history, start_epoch, wall_offset, first = [], 0, 0.0, None
-    writer = loggers.Loggers(run_dir, wandb)
+    writer = loggers.Loggers(run_dir, wandb, enabled=primary)
     writer.config(configs.to_dict(cfg))
     end = cfg.num_epochs if max_epochs is None else min(cfg.num_epochs, start_epoch + max_epochs)
     epoch = start_epoch
@@ -353,7 +370,7 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             first = {"wall_s": wall, "env_steps": 0, "epoch": 0}
         _log_epoch(log, 0, cfg, rows, True, wall)
         writer.epoch(rows)
-        checkpoints.save_policy_snapshot(run_dir, 0, checkpoints.seed_policies(cfg, ts), trainer.env.lead, ts.env_steps)
+        _snapshot(run_dir, 0, cfg, ts, trainer, primary)
     progress = _progress_bar(end - start_epoch)
     try:
         for epoch in range(start_epoch + 1, end + 1):
@@ -370,8 +387,7 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             rows = _rows(epoch, wall, sps, m, ev, cfg)
             history.extend(rows)
             if ev is not None:
-                checkpoints.save_policy_snapshot(run_dir, epoch, checkpoints.seed_policies(cfg, ts), trainer.env.lead,
-                                                 ts.env_steps)
+                _snapshot(run_dir, epoch, cfg, ts, trainer, primary)
             if ev is not None and first is None:
                 best = max(r["eval_success"] for r in rows)
                 if best >= cfg.success_target:
@@ -388,7 +404,8 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
                 checkpoints.save_checkpoint(mngr, epoch, ts, {"epoch": epoch, "wall_s": wall, "history": history,
                                                               "first_target": first, "config": configs.to_dict(cfg)},
                                             policy=checkpoints.seed_policies(cfg, ts), lead=trainer.env.lead)
-                write_csv(run_dir / "metrics.csv", history)
+                if primary:
+                    write_csv(run_dir / "metrics.csv", history)
             if out_of_time:
                 log(f"stopping: wall-clock budget of {max_wall_s:.0f} s used (resume with --resume {run_dir})")
                 break
@@ -398,8 +415,9 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
             progress.stop()
     wall = wall_offset + time.perf_counter() - t0
     finished = epoch >= cfg.num_epochs
-    write_csv(run_dir / "metrics.csv", history)
-    plot_curves(run_dir / "curves.png", history, f"{cfg.framework} + SAC, {cfg.env.action_space}")
+    if primary:
+        write_csv(run_dir / "metrics.csv", history)
+        plot_curves(run_dir / "curves.png", history, f"{cfg.framework} + SAC, {cfg.env.action_space}")
     if finished:
         last = [r for r in history if r["epoch"] == cfg.num_epochs]
         init = [r for r in history if r["epoch"] == 0 and not math.isnan(r["eval_success"])]
@@ -408,7 +426,8 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
                    "final_eval": {k: [r["eval_" + k] for r in last] for k in train.EVAL_KEYS},
                    "initial_eval": ({k: [r["eval_" + k] for r in init] for k in train.EVAL_KEYS} if init else None),
                    "final_success_mean": float(np.mean([r["eval_success"] for r in last])) if last else None}
-        (run_dir / "final.json").write_text(json.dumps(summary, indent=1))
+        if primary:
+            (run_dir / "final.json").write_text(json.dumps(summary, indent=1))
         log(f"done in {wall:.0f} s: final evaluation success {summary['final_success_mean']:.2f} (mean of "
             f"{cfg.num_seeds} seed(s)); " + (f"{cfg.success_target:.0%} first reached at {first['wall_s']:.0f} s, "
                                               f"{first['env_steps']} env steps" if first else
@@ -418,6 +437,14 @@ def _run(cfg: train.TrainConfig, run_dir: pathlib.Path, log, max_epochs, resume:
     return RunResult(run_dir=run_dir, history=history, epochs_done=epoch, finished=finished, wall_s=wall,
                      first_target_wall_s=first["wall_s"] if first else None,
                      first_target_env_steps=first["env_steps"] if first else None, state=ts)
+
+
+def _snapshot(run_dir, epoch: int, cfg: train.TrainConfig, ts, trainer: train.Trainer, primary: bool) -> None:
+    """The seeds' policies of an evaluated epoch: gathered by every process (a computation on
+    the global state), written by the primary one."""
+    policies, env_steps = jax.device_get((checkpoints.seed_policies(cfg, ts), ts.env_steps))
+    if primary:
+        checkpoints.save_policy_snapshot(run_dir, epoch, policies, trainer.env.lead, env_steps)
 
 
 def _flat(d: dict, prefix: str = "") -> dict:

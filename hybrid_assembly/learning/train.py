@@ -361,9 +361,13 @@ class Trainer(NamedTuple):
 
 
 def make_mesh(num_envs: int, num_devices: int | None = None) -> Mesh:
-    """A 1-D mesh ``("envs",)`` over the first ``num_devices`` local devices (default: the most
-    of them that ``num_envs`` splits evenly over); ``num_envs`` must split evenly over them."""
-    devices = jax.local_devices()
+    """A 1-D mesh ``("envs",)`` over the first ``num_devices`` devices (default: the most of them
+    that ``num_envs`` splits evenly over); ``num_envs`` must split evenly over them. The devices
+    are this process's, or in a multi-process run (:mod:`~hybrid_assembly.learning.distributed`)
+    every process's: the env batch is then sharded across processes, and all of them are used."""
+    devices = jax.local_devices() if jax.process_count() == 1 else jax.devices()
+    if jax.process_count() > 1 and num_devices is None:
+        num_devices = len(devices)
     if num_devices is None:
         num_devices = max(d for d in range(1, len(devices) + 1) if num_envs % d == 0)
     if not 1 <= num_devices <= len(devices):
