@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -123,10 +124,15 @@ def action_to_gains(space: ActionSpace, ranges: GainRanges, action: jnp.ndarray)
     )
 
 
-def nominal_action(space: ActionSpace, s: float = 1.0, pd: float = 0.0, pi: float = 0.0) -> jnp.ndarray:
-    """An action with no extra twist, the given gain exponents and selection value ``s``."""
-    if not 0.0 <= s <= 1.0:
+def nominal_action(space: ActionSpace, s=1.0, pd: float = 0.0, pi: float = 0.0) -> jnp.ndarray:
+    """An action with no extra twist, the given gain exponents and selection ``s``: one value
+    for every axis, or one per selection entry of the space (``space.n_s``: x, y, z, phi,
+    theta, psi where it has six)."""
+    s_arr = np.broadcast_to(np.asarray(s, np.float64), (space.n_s,)) if np.ndim(s) == 0 else np.asarray(s, np.float64)
+    if s_arr.shape != (space.n_s,):
+        raise ValueError(f"s takes one value or {space.n_s} (the selection entries of {space.name}), got {len(s_arr)}")
+    if not np.all((0.0 <= s_arr) & (s_arr <= 1.0)):
         raise ValueError(f"s must be in [0, 1], got {s}")
     return jnp.concatenate([
-        jnp.zeros(6), jnp.full(space.n_pd, pd), jnp.full(space.n_pi, pi), jnp.full(space.n_s, 2.0 * s - 1.0)
+        jnp.zeros(6), jnp.full(space.n_pd, pd), jnp.full(space.n_pi, pi), jnp.asarray(2.0 * s_arr - 1.0, jnp.float32)
     ])
