@@ -62,3 +62,12 @@ def test_nominal_action():
     np.testing.assert_allclose(g.kp_pos, 10.0 * 4.0**0.5, rtol=1e-6)
     with pytest.raises(ValueError):
         A.nominal_action(sp, s=1.5)
+    # One selection per axis (P-14 has six): position across, a force-position mix along z.
+    p14 = A.get_action_space("P-14")
+    g = A.action_to_gains(p14, A.GainRanges(), A.nominal_action(p14, s=(1, 1, 0.5, 1, 1, 1), pi=1.0))
+    np.testing.assert_allclose(g.s, [1, 1, 0.5, 1, 1, 1])
+    np.testing.assert_allclose(g.kp_pos, 10.0, rtol=1e-6)
+    with pytest.raises(ValueError, match="one value or 6"):
+        A.nominal_action(p14, s=(1, 0.5))
+    with pytest.raises(ValueError, match="one value or 1"):
+        A.nominal_action(A.get_action_space("P-9"), s=(1, 1, 1, 1, 1, 1))
