@@ -24,6 +24,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hybrid_assembly import configs
 from hybrid_assembly.imitation import guidance
@@ -45,13 +46,17 @@ ACTIONS: dict[str, tuple[float, float, float]] = {
 
 FRAMEWORKS = guidance.FRAMEWORKS
 
-ORACLE_ACTIONS: dict[str, tuple[float, float, float]] = {
+ORACLE_ACTIONS: dict[str, tuple] = {
     "position-leaning (s 0.75, K_p^p 10)": (0.75, 0.0, 0.0),
     "neutral a = 0 (s 0.5, K_p^p 10)": (0.5, 0.0, 0.0),
+    "position but z 0.5, K_p^f x5 (s 1 1 0.5 1 1 1)": ((1.0, 1.0, 0.5, 1.0, 1.0, 1.0), 0.0, 1.0),
 }
 """The constant actions of the scripted path that knows the true fixture: s 0.75 rides out
 the unknown grasp (stiff position control fights a tilted part into its seat) and the F/T
-offset (a softer mix lets it drive the part)."""
+offset (a softer mix lets it drive the part); the third holds position on every axis but z,
+where it mixes force in with 5x the force gain (an insertion along z, HDMI's: a lateral F/T
+offset cannot push the part into the walls). A selection per axis needs an action space with
+six (P-14, P-24); on the others the row is skipped."""
 
 
 def constant_action(space: action_spaces.ActionSpace, s: float, pd: float, pi: float) -> jnp.ndarray:
@@ -118,6 +123,7 @@ def run_oracle(cfg: train.TrainConfig, actions: dict | None = None, starts: int 
     length = cfg.env.episode_length
     targets = jnp.asarray(scripted.oracle_targets(env, p0, state0.pipeline_state.calib.fixture, length))
     v_step = jax.vmap(env.step)
+    actions = {k: v for k, v in actions.items() if np.ndim(v[0]) == 0 or len(v[0]) == env.action_space.n_s}
     acts = jnp.stack([constant_action(env.action_space, *v) for v in actions.values()])
 
     def one(a):
@@ -132,6 +138,7 @@ def run_oracle(cfg: train.TrainConfig, actions: dict | None = None, starts: int 
     rows = []
     for i, name in enumerate(actions):
         s_, pd, pi = actions[name]
+        s_ = s_ if np.ndim(s_) == 0 else " ".join(f"{x:g}" for x in s_)
         row = {"framework": "scripted (true fixture)", "action": name, "s": s_, "pd": pd, "pi": pi, "starts": starts}
         row.update({k: float(v[i]) for k, v in out.items()})
         rows.append(row)
