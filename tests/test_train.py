@@ -542,10 +542,13 @@ def test_two_sweep_shares_in_two_processes_match_one_process(tmp_path, full_run)
     read = lambda d: list(csv.DictReader(open(d / "results.csv")))
     a, b = read(one), read(tmp_path / "two")
     assert [r["program"] for r in a] == [r["program"] for r in b] == ["base_seed=0", "base_seed=2"]
+    # This process has one CPU device, the CLI's children one per core (their env batch split
+    # over them): the same programs up to float rounding (1.9e-4 relative measured, on a
+    # peak-force interval).
     for ra, rb in zip(a, b):
         for k in ra:
             if k.startswith("eval_"):
-                np.testing.assert_allclose(float(ra[k]), float(rb[k]), rtol=1e-4, atol=1e-6, err_msg=k)
+                np.testing.assert_allclose(float(ra[k]), float(rb[k]), rtol=1e-3, atol=1e-6, err_msg=k)
 
 
 @pytest.mark.slow
