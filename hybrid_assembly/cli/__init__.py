@@ -21,6 +21,7 @@ Commands (``hybrid-assembly GROUP COMMAND --help`` for the flags of each)::
     hybrid-assembly deploy eval    sim-to-sim: the same starts in MJX and the CPU wrapper, one table
     hybrid-assembly deploy stress  bundles under conditions harder than training (table of success, time, force)
     hybrid-assembly deploy plot    Fig. 8 from saved episode logs, side by side
+    hybrid-assembly robot train    continue SAC from a bundle on the robot (learner beside the control loop)
     hybrid-assembly experiment result1   Result 1: P-9/14/19/24, CL vs vanilla RL, learning curves
     hybrid-assembly experiment result2   Result 2: HGCIL/GCBC/BC/recorded + SAC, learning curves
     hybrid-assembly experiment result3   the paper's Result 3: HGCIL vs GCBC vs BC, tables and figures
@@ -44,7 +45,7 @@ from hybrid_assembly import _xla
 
 _xla.apply(host_devices=True)  # before JAX starts: one CPU device per core (hybrid_assembly/_xla.py)
 
-from hybrid_assembly.cli import deploy, env, experiment, imitation, train  # noqa: E402
+from hybrid_assembly.cli import deploy, env, experiment, imitation, robot, train  # noqa: E402
 from hybrid_assembly.cli.common import CommandFailed, Framework, SkillMethod, Task  # noqa: E402
 
 __all__ = ["COMMANDS", "CommandFailed", "Framework", "SkillMethod", "Task", "main"]
@@ -70,6 +71,7 @@ COMMANDS = {
     ("deploy", "eval"): (deploy.DeployEval, deploy.cmd_deploy_eval),
     ("deploy", "stress"): (deploy.DeployStress, deploy.cmd_deploy_stress),
     ("deploy", "plot"): (deploy.DeployPlot, deploy.cmd_deploy_plot),
+    ("robot", "train"): (robot.RobotTrain, robot.cmd_robot_train),
     ("experiment", "result1"): (experiment.ExperimentResult1, experiment.cmd_experiment_result1),
     ("experiment", "compare"): (experiment.ExperimentCompare, experiment.cmd_experiment_compare),
     ("experiment", "result2"): (experiment.ExperimentResult2, experiment.cmd_experiment_result2),

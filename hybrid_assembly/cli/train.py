@@ -59,7 +59,7 @@ class Export:
     """Export a training run's policy (by default its final one) as a policy bundle for deployment."""
 
     run: tyro.conf.Positional[pathlib.Path]
-    """Run folder written by 'train'."""
+    """Run folder written by 'train' (or 'robot train')."""
     out: pathlib.Path | None = None
     """Bundle folder (default RUN/bundle)."""
     seed: int | None = None
@@ -171,8 +171,13 @@ def cmd_train(a: Train) -> int:
 
 
 def cmd_export(a: Export) -> int:
-    from hybrid_assembly.deployment import bundle
+    from hybrid_assembly.deployment import bundle, robot_learning
 
+    if robot_learning.is_robot_run(a.run):  # a 'robot train' run: one policy, checkpointed by episode
+        if a.seed is not None:
+            raise ValueError("a robot-training run has one policy; --seed does not apply")
+        robot_learning.export(a.run, a.out, epoch=a.epoch)
+        return 0
     bundle.export_run(a.run, a.out, a.seed, epoch=a.epoch)
     return 0
 

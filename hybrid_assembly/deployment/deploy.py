@@ -100,6 +100,44 @@ def check_bundle(b: bundle_lib.Bundle, cfg: DeployConfig) -> None:
         raise bundle_lib.BundleError("bundle refused: " + "; ".join(diffs))
 
 
+Actor = Callable[[np.ndarray, int], np.ndarray]
+"""``actor(obs, step) -> action``: what acts in an episode instead of the bundle's policy."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionLimits:
+    """What every action must satisfy before its gains reach the controller."""
+
+    max_change: float | None = None
+    """Largest change of any action dimension from one policy step to the next (action units:
+    the box is [-1, 1], so 0.5 takes a quarter of a gain's range per 50 ms step); None: no
+    limit (deployment; robot training sets one)."""
+
+    def __post_init__(self):
+        if self.max_change is not None and not 0.0 < self.max_change <= 2.0:
+            raise ValueError(f"max_change must be in (0, 2], got {self.max_change}")
+
+
+def guard_action(action: np.ndarray, last: np.ndarray, limits: ActionLimits = ActionLimits()) -> tuple[np.ndarray, int]:
+    """``(safe, code)``: the action the controller may get and why it differs from ``action``
+    (``code`` bits of :data:`~hybrid_assembly.deployment.reports.FAILSAFE_BITS`). A non-finite
+    action is held back whole (the last action repeats: 512); entries outside [-1, 1] are
+    clipped (1024); with ``limits.max_change`` the change from ``last`` is clipped to it (2048).
+    ``last`` is what the previous step executed, itself guarded, so ``safe`` is always finite."""
+    action = np.asarray(action, np.float64)
+    last = np.asarray(last, np.float64)
+    code = 0
+    if action.shape != last.shape or not np.all(np.isfinite(action)):
+        return last.astype(np.float32), 512
+    if np.any(np.abs(action) > 1.0):
+        action, code = np.clip(action, -1.0, 1.0), code | 1024
+    if limits.max_change is not None:
+        lim = np.clip(action, last - limits.max_change, last + limits.max_change)
+        if np.any(lim != action):
+            action, code = lim, code | 2048
+    return action.astype(np.float32), code
+
+
 # ----------------------------------------------------------------------------- the wrapper
 
 
@@ -110,8 +148,11 @@ class _Programs:
     bundle: bundle_lib.Bundle  # kept so the id that keys the cache stays this bundle's
     env: env_lib.InsertionEnv
     policy_step: Callable
+    observe_step: Callable
+    gains_of: Callable
     tick: Callable
     seated: Callable
+    measure: Callable
 
 
 _PROGRAMS: dict[int, _Programs] = {}
@@ -127,18 +168,25 @@ def _programs(b: bundle_lib.Bundle) -> _Programs:
     lead = float(b.meta.get("lead", 1.0))
     fw, pol, ref, n = b.framework, b.skill, b.reference, b.subgoal_every
 
-    def policy_step(kin, raw, calib, target, last_action, step, wrench):
+    def observe_step(kin, raw, calib, target, last_action, step, wrench):
         meas = env.measure(kin, raw, calib)
         target = guidance.next_target(fw, pol, ref, n, lead, step, meas.p, target)
         obs = env.observe(target, meas.p, wrench, meas.p_dot, step, last_action)
+        return obs, target, meas
+
+    def gains_of(action):
+        return action_spaces.action_to_gains(space, cfg.gains, action)
+
+    def policy_step(kin, raw, calib, target, last_action, step, wrench):
+        obs, target, meas = observe_step(kin, raw, calib, target, last_action, step, wrench)
         action = b.act(obs)  # tanh: already in [-1, 1]
-        gains = action_spaces.action_to_gains(space, cfg.gains, action)
-        return obs, action, gains, target, meas
+        return obs, action, gains_of(action), target, meas
 
     def tick(kin, raw, tick_state, gains, target, calib):
         return env.control_tick(kin, raw, tick_state, gains, target, calib)
 
-    _PROGRAMS[id(b)] = _Programs(b, env, jax.jit(policy_step), jax.jit(tick), jax.jit(env.seated))
+    _PROGRAMS[id(b)] = _Programs(b, env, jax.jit(policy_step), jax.jit(observe_step), jax.jit(gains_of), jax.jit(tick),
+                                 jax.jit(env.seated), jax.jit(env.measure))
     return _PROGRAMS[id(b)]
 
 
@@ -157,6 +205,7 @@ class Deployer:
         self._flange = m.site("flange").id
         self._space = self.env.action_space
         self._policy_step, self._tick, self._seated = prog.policy_step, prog.tick, prog.seated
+        self._observe_step, self._gains_of, self._measure = prog.observe_step, prog.gains_of, prog.measure
         cfg = self.env.config
         self.guard = SensorGuard(config.sensors if config.sensors is not None else cfg.sensor_guard)
         self._fixture_body = m.body("fixture").id
@@ -204,16 +253,19 @@ class Deployer:
         return np.asarray(self.env.true_pose(env_lib.Kinematics.from_mujoco(self.robot.data)))
 
     # -- one episode -----------------------------------------------------------------
-    def run_episode(self, q0: np.ndarray, max_steps: int | None = None, video: VideoRecorder | None = None) -> EpisodeLog:
+    def run_episode(self, q0: np.ndarray, max_steps: int | None = None, video: VideoRecorder | None = None,
+                    actor: Actor | None = None, limits: ActionLimits = ActionLimits()) -> EpisodeLog:
         """Reset to joints ``q0`` and run the policy until seated, stopped, or ``max_steps``
-        (``video``: one frame per policy step, simulated robot only).
+        (``video``: one frame per policy step, simulated robot only). ``actor(obs, step)``
+        acts instead of the bundle's deterministic policy (robot training's learner); every
+        action passes :func:`guard_action` with ``limits`` before its gains reach the controller.
 
         Any exception on the way, Ctrl-C included, stops the robot first; the exception then
         propagates with the episode's log up to that point as its ``episode_log`` attribute
         (outcome ``robot_error`` or ``interrupted``)."""
         ep = _Episode(self)
         try:
-            return ep.run(q0, max_steps, video)
+            return ep.run(q0, max_steps, video, actor, limits)
         except BaseException as e:
             try:
                 self.robot.stop()
@@ -229,8 +281,10 @@ class _Episode:
     def __init__(self, dep: Deployer):
         self.dep = dep
         self.logs = {k: [] for k in ("pose", "pose_error", "wrench", "target", "kp_pos", "kp_force", "s", "failsafe",
-                                     "obs", "action", "p_cmd")}
+                                     "obs", "action", "p_cmd", "wrench_mean")}
         self.sent, self.peak_f, self.peak_t, self.success_step = [], 0.0, 0.0, None
+        self.final_obs = self.final_pose = None
+        self.guarded = {"rejected_actions": 0, "clipped_actions": 0, "rate_limited_steps": 0}
 
     def log(self, outcome: str, fault: str | None) -> EpisodeLog:
         dep, cfg, logs = self.dep, self.dep.env.config, self.logs
@@ -240,7 +294,8 @@ class _Episode:
                    "peak_force_n": self.peak_f, "peak_torque_nm": self.peak_t,
                    "ik_refusals": int(sum(1 for c in logs["failsafe"] if c & 1)),
                    "speed_limited_steps": int(sum(1 for c in logs["failsafe"] if c & 2)),
-                   "fault": fault, "sensor_faults": dict(dep.guard.counts), "overruns": int(dep.robot.overruns)}
+                   "fault": fault, "sensor_faults": dict(dep.guard.counts), "overruns": int(dep.robot.overruns),
+                   **self.guarded}
         if n == 0:
             z = np.zeros((0, 6))
             arr = {k: z for k in logs}
@@ -249,9 +304,10 @@ class _Episode:
         else:
             arr = {k: np.stack(v) for k, v in logs.items()}
         return EpisodeLog(time=np.arange(1, n + 1) * cfg.policy_dt,
-                          q_targets=np.asarray(self.sent) if self.sent else np.zeros((0, 6)), summary=summary, **arr)
+                          q_targets=np.asarray(self.sent) if self.sent else np.zeros((0, 6)), summary=summary,
+                          final_obs=self.final_obs, final_pose=self.final_pose, **arr)
 
-    def run(self, q0, max_steps, video) -> EpisodeLog:
+    def run(self, q0, max_steps, video, actor=None, limits=None) -> EpisodeLog:
         dep = self.dep
         cfg = dep.env.config
         steps = max_steps or dep.config.max_steps or cfg.episode_length
@@ -281,10 +337,21 @@ class _Episode:
         logs, sent = self.logs, self.sent
         outcome, fault = "timeout", None
         w_mean = meas0.wrench  # the step-mean wrench the observation carries (env.step averages likewise)
+        limits = limits or ActionLimits()
         for step in range(steps):
-            obs, action, gains, target, meas = dep._policy_step(kin, raw, calib, target, last_action,
-                                                                jnp.asarray(step, jnp.int32), w_mean)
-            code = 0
+            if actor is None:
+                obs, action, gains, target, meas = dep._policy_step(kin, raw, calib, target, last_action,
+                                                                    jnp.asarray(step, jnp.int32), w_mean)
+            else:
+                obs, target, meas = dep._observe_step(kin, raw, calib, target, last_action,
+                                                      jnp.asarray(step, jnp.int32), w_mean)
+                action = actor(np.asarray(obs), step)
+            safe, code = guard_action(np.asarray(action), np.asarray(last_action), limits)
+            for bit, k in ((512, "rejected_actions"), (1024, "clipped_actions"), (2048, "rate_limited_steps")):
+                self.guarded[k] += bool(code & bit)
+            if actor is not None or code:  # what the controller gets is the guarded action's gains
+                action = jnp.asarray(safe, jnp.float32)
+                gains = dep._gains_of(action)
             w_sum = np.zeros(6)
             for _ in range(cfg.n_substeps):
                 out = dep._tick(kin, raw, tick, gains, target, calib)
@@ -336,7 +403,7 @@ class _Episode:
             p_e = np.asarray(env_lib.spatial.pose_error(target, meas.p))
             for k, v in (("pose", meas.p), ("pose_error", p_e), ("wrench", meas.wrench), ("target", target),
                          ("kp_pos", gains.kp_pos), ("kp_force", gains.kp_force), ("s", gains.s), ("failsafe", code),
-                         ("obs", obs), ("action", action), ("p_cmd", tick.ctrl.p_cmd)):
+                         ("obs", obs), ("action", action), ("p_cmd", tick.ctrl.p_cmd), ("wrench_mean", w_mean)):
                 logs[k].append(np.asarray(v))
             if outcome in ("hard_limit", "sensor_fault", "robot_safety"):
                 break
@@ -345,10 +412,14 @@ class _Episode:
                 robot.stop()
                 break
             tp = dep.true_pose()
-            pose_now = tp if tp is not None else np.asarray(dep.env.measure(kin, raw, calib).p)
+            pose_now = tp if tp is not None else np.asarray(dep._measure(kin, raw, calib).p)
             if bool(dep._seated(jnp.asarray(pose_now, jnp.float32))[0]):  # the env's own criterion
                 outcome, self.success_step = "seated", step + 1
                 break
+        if logs["obs"]:  # what follows the last step: the next observation (learning bootstraps from it)
+            nxt, _, meas = dep._observe_step(kin, raw, calib, target, last_action,
+                                             jnp.asarray(len(logs["obs"]), jnp.int32), w_mean)
+            self.final_obs, self.final_pose = np.asarray(nxt), np.asarray(meas.p)
         return self.log(outcome, fault)
 
 

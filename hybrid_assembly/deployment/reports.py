@@ -32,12 +32,16 @@ class EpisodeLog:
     p_cmd: np.ndarray  # controller pose command at the end of the step
     q_targets: np.ndarray  # [ticks, 6] joint targets sent
     summary: dict
+    wrench_mean: np.ndarray | None = None  # the step-mean wrench (task frame) the next observation carries
+    final_obs: np.ndarray | None = None  # the observation after the last step (what learning bootstraps from)
+    final_pose: np.ndarray | None = None  # the measured pose after the last step
 
     def save(self, path: pathlib.Path) -> None:
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {k: getattr(self, k) for k in ("time", "pose", "pose_error", "wrench", "target", "kp_pos", "kp_force",
-                                                 "s", "failsafe", "obs", "action", "p_cmd", "q_targets")}
+                                                 "s", "failsafe", "obs", "action", "p_cmd", "q_targets", "wrench_mean",
+                                                 "final_obs", "final_pose") if getattr(self, k) is not None}
         np.savez_compressed(path, summary=np.asarray(json.dumps(self.summary)), **arrays)
 
     @classmethod
@@ -84,7 +88,8 @@ class EpisodeLog:
 
 FAILSAFE_BITS = {1: "IK step refused", 2: "joint speed limited", 4: "force fail-safe stop", 8: "hard wrench limit",
                  16: "stale wrench held", 32: "wrench spike rejected", 64: "non-finite reading or command",
-                 128: "joints frozen or lagging", 256: "robot safety stop"}
+                 128: "joints frozen or lagging", 256: "robot safety stop", 512: "non-finite action held back",
+                 1024: "out-of-range action clipped", 2048: "action change rate-limited"}
 """What each bit of :attr:`EpisodeLog.failsafe` means."""
 
 

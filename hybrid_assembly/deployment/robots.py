@@ -177,16 +177,45 @@ class FixtureCalibration:
 
 
 class MuJoCoRobot(Robot):
-    """The UR3e in native MuJoCo (CPU): position servos, a wrist F/T sensor, 2 ms steps."""
+    """The UR3e in native MuJoCo (CPU): position servos, a wrist F/T sensor, 2 ms steps.
+
+    By default it steps as fast as the CPU allows (robot time is simulated time). With
+    ``realtime=True`` every :meth:`send_joint_targets` waits for its 2 ms slot of wall-clock, as
+    the real servo loop does, and a cycle that ends more than ``overrun_tolerance`` periods after
+    the previous one counts as an overrun (:attr:`overruns`): how a computer that cannot keep
+    the rate shows up on a real arm."""
 
     wrench_frame = "sensor"
 
-    def __init__(self, model: mujoco.MjModel):
+    def __init__(self, model: mujoco.MjModel, realtime: bool = False, overrun_tolerance: float = 1.5):
         self.model = model
         self.data = mujoco.MjData(model)
         self._f = int(model.sensor_adr[model.sensor("ft_force").id])
         self._t = int(model.sensor_adr[model.sensor("ft_torque").id])
         self.stopped = False
+        self.realtime, self.overrun_tolerance = realtime, overrun_tolerance
+        self._next: float | None = None
+        self._last: float | None = None
+        self._overruns = 0
+
+    @property
+    def overruns(self) -> int:
+        return self._overruns
+
+    def _pace(self) -> None:
+        import time
+
+        dt = float(self.model.opt.timestep)
+        now = time.perf_counter()
+        if self._last is not None and now - self._last > self.overrun_tolerance * dt:
+            self._overruns += 1
+        if self._next is None or now > self._next + dt:  # late (or the first cycle): restart the clock
+            self._next = now + dt
+        else:
+            while time.perf_counter() < self._next:
+                pass
+            self._next += dt
+        self._last = time.perf_counter()
 
     def reset(self, q0):
         mujoco.mj_resetData(self.model, self.data)
@@ -194,6 +223,7 @@ class MuJoCoRobot(Robot):
         self.data.ctrl[:] = q0
         mujoco.mj_forward(self.model, self.data)
         self.stopped = False
+        self._next = self._last = None  # a reset is not a servo cycle
 
     def read_joints(self):
         return self.data.qpos.copy(), self.data.qvel.copy()
@@ -203,6 +233,8 @@ class MuJoCoRobot(Robot):
         return np.concatenate([d.sensordata[self._f:self._f + 3], d.sensordata[self._t:self._t + 3]])
 
     def send_joint_targets(self, q):
+        if self.realtime:
+            self._pace()
         if not self.stopped:
             self.data.ctrl[:] = q
         mujoco.mj_step(self.model, self.data)

@@ -69,8 +69,8 @@ CONDITIONS = (
 class _DriftingMuJoCo(robots.MuJoCoRobot):
     """The simulated UR3e whose F/T reading drifts by ``bias`` after the zeroing reading."""
 
-    def __init__(self, model, bias):
-        super().__init__(model)
+    def __init__(self, model, bias, realtime: bool = False):
+        super().__init__(model, realtime=realtime)
         self.bias, self._fresh = np.asarray(bias, float), True
 
     def reset(self, q0):
@@ -93,8 +93,8 @@ class _FaultyLinkMuJoCo(robots.MuJoCoRobot):
     DROPOUT_TICKS = 2
     SPIKE_N = 100.0
 
-    def __init__(self, model, dropout_prob: float, spike_prob: float, seed: int = 0):
-        super().__init__(model)
+    def __init__(self, model, dropout_prob: float, spike_prob: float, seed: int = 0, realtime: bool = False):
+        super().__init__(model, realtime=realtime)
         self.dropout_prob, self.spike_prob = dropout_prob, spike_prob
         self.rng = np.random.default_rng(seed)
         self._packet, self._left = None, 0
@@ -128,10 +128,11 @@ class _FaultyLinkMuJoCo(robots.MuJoCoRobot):
         return self._packet[3]
 
 
-def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> robots.MuJoCoRobot:
+def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0, realtime: bool = False) -> robots.MuJoCoRobot:
     """The simulated robot of ``cond``: the bundle's cell with ``cond``'s changes. The robot's
     belief stays the bundle's (its model's fixture pose, a zeroed sensor), so a moved fixture
-    is a calibration error and a drift an unmodelled bias."""
+    is a calibration error and a drift an unmodelled bias. ``realtime``: paced at the servo
+    rate (:class:`~hybrid_assembly.deployment.robots.MuJoCoRobot`)."""
     cfg = b.world_config
     if cond.clearance_scale != 1.0:
         cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, clearance=cfg.scene.clearance * cond.clearance_scale))
@@ -139,8 +140,10 @@ def world_for(b: bundle_lib.Bundle, cond: Condition, seed: int = 0) -> robots.Mu
     if any(cond.fixture_shift):
         model.body_pos[model.body("fixture").id] += np.asarray(cond.fixture_shift)
     if cond.dropout_prob > 0 or cond.spike_prob > 0:
-        return _FaultyLinkMuJoCo(model, cond.dropout_prob, cond.spike_prob, seed)
-    return _DriftingMuJoCo(model, cond.sensor_bias) if any(cond.sensor_bias) else robots.MuJoCoRobot(model)
+        return _FaultyLinkMuJoCo(model, cond.dropout_prob, cond.spike_prob, seed, realtime=realtime)
+    if any(cond.sensor_bias):
+        return _DriftingMuJoCo(model, cond.sensor_bias, realtime=realtime)
+    return robots.MuJoCoRobot(model, realtime=realtime)
 
 
 def conditions_named(names) -> tuple[Condition, ...]:

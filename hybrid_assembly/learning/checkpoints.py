@@ -152,6 +152,25 @@ def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
     return ts, meta
 
 
+def restore_tree(mngr, step: int, abstract):
+    """``(tree, meta)`` of checkpoint ``step`` for a state of the structure, shapes and dtypes
+    of ``abstract`` (``jax.eval_shape`` of its init; placed on the default device): what a run
+    without a sharded trainer (robot training) restores. Raises :class:`RunError` when the
+    stored state has other shapes."""
+    import orbax.checkpoint as ocp
+
+    meta = read_meta(mngr, step)
+    if meta.get("signature") != signature(abstract):
+        raise RunError("the checkpoint's state does not have this config's shapes (networks, replay capacity or "
+                       "action space differ); it cannot be resumed with this config")
+    names, flat = leaf_names(abstract), jax.tree_util.tree_leaves(abstract)
+    dev = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    target = _nest(names, [jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev) for a in flat])
+    leaves = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
+    full = [_lookup(leaves, n) if a.size else np.zeros(a.shape, a.dtype) for n, a in zip(names, flat)]
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(abstract), full), meta
+
+
 def save_policy_snapshot(run_dir: pathlib.Path, epoch: int, policies: Policy, lead: float, env_steps) -> pathlib.Path:
     """The seeds' policies at an evaluated epoch, ``RUN/policies/epoch_NNNNN.msgpack`` (+ ``.json``):
     a few hundred kB, so that ``export`` can pick the best evaluated policy of the whole run,
