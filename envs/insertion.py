@@ -262,10 +262,12 @@ class Kinematics:
     def from_mujoco(cls, d: mujoco.MjData, qpos=None, qvel=None) -> Kinematics:
         """Native MuJoCo's forward kinematics (after ``mj_kinematics``), with the joint readings
         ``qpos``/``qvel`` (default: ``d``'s own)."""
-        return cls(xpos=jnp.asarray(d.xpos), xmat=jnp.asarray(d.xmat.reshape(-1, 3, 3)),
-                   site_xpos=jnp.asarray(d.site_xpos), site_xmat=jnp.asarray(d.site_xmat.reshape(-1, 3, 3)),
-                   xanchor=jnp.asarray(d.xanchor), xaxis=jnp.asarray(d.xaxis),
-                   qpos=jnp.asarray(d.qpos if qpos is None else qpos), qvel=jnp.asarray(d.qvel if qvel is None else qvel))
+        # float32 numpy copies (what jnp.asarray would make, without a device transfer per field:
+        # the deployed tick builds one of these every 2 ms and hands it to jitted functions).
+        f = lambda x: np.array(x, np.float32)  # noqa: E731
+        return cls(xpos=f(d.xpos), xmat=f(d.xmat.reshape(-1, 3, 3)), site_xpos=f(d.site_xpos),
+                   site_xmat=f(d.site_xmat.reshape(-1, 3, 3)), xanchor=f(d.xanchor), xaxis=f(d.xaxis),
+                   qpos=f(d.qpos if qpos is None else qpos), qvel=f(d.qvel if qvel is None else qvel))
 
 
 @struct.dataclass

@@ -185,10 +185,12 @@ def test_robot_train_cli_thread_learner_then_export(tiny_bundle, tmp_path, capsy
     assert b.env_config == start.env_config  # the same deployment settings as the bundle it started from
     deploy.Deployer(b)  # passes deployment's bundle checks
     # bad input is one line and exit 2
-    assert cli.main(["robot", "train", "--bundle", str(path), "--robot", "ur-rtde", "--world", "shifted_fixture",
-                     "--out", str(tmp_path / "x")]) == 2
+    assert cli.main(["robot", "train", "--bundle", str(path), "--robot", "ur-rtde", "--armed", "--world",
+                     "shifted_fixture", "--out", str(tmp_path / "x")]) == 2
     assert "a real cell is what it is" in capsys.readouterr().err
     assert cli.main(["robot", "train", "--resume", str(tmp_path / "none")]) == 2
+    assert cli.main(["robot", "train", "--bundle", str(path), "--robot", "ur-rtde", "--out", str(tmp_path / "y")]) == 2
+    assert "workspace is clear" in capsys.readouterr().err and not (tmp_path / "y").exists()  # moves nothing
 
 
 def test_retract_backs_out_along_the_sent_path(tiny_bundle):
@@ -205,3 +207,45 @@ def test_retract_backs_out_along_the_sent_path(tiny_bundle):
     assert np.all(np.abs(np.diff(back, axis=0)) <= 0.5 * dt + 1e-9)  # no joint faster than the retract speed
     assert np.allclose(back[-1], log.q_targets[0])  # back where the episode's first command was
     jax.block_until_ready(jax.numpy.zeros(()))
+
+
+def test_a_lockstep_replay_is_laid_out_env_after_env():
+    # 2 envs, 3 steps each, written in lockstep into a full ring of 6 whose next write is slot 2:
+    # the oldest step is at slots 2-3 (env 0, env 1), then 4-5, then 0-1.
+    step = np.array([2, 2, 0, 0, 1, 1])
+    env = np.array([0, 1, 0, 1, 0, 1])
+    data = {"reward": 10.0 * env + step, "last": np.zeros(6)}
+    out = robot_learning.episode_order(data, size=6, position=2, stride=2)
+    assert out["reward"].tolist() == [0, 1, 2, 10, 11, 12]
+    assert out["last"].tolist() == [0, 0, 1, 0, 0, 1]
+    with pytest.raises(ValueError, match="lockstep"):
+        robot_learning.episode_order(data, size=5, position=5, stride=2)
+
+
+def test_a_simulation_runs_replay_seeds_the_learner_and_its_privileged_critics_stay_behind(tiny_bundle, full_run):
+    path, b = tiny_bundle
+    run_dir = full_run[0] / "full"
+    cfg = small_config(path, run=str(run_dir), replay_capacity=400)
+    data, critic, note = robot_learning.prior_from_run(run_dir, b.meta, b.policy.obs_size, b.policy.action_size,
+                                                       cfg.sac.hidden, 300)
+    assert critic is None and "privileged" in note  # the tiny preset's critic sees the true cell
+    n = len(data["reward"])
+    assert 0 < n <= 300 and data["obs"].shape == (n, b.policy.obs_size)
+    learner = robot_learning.Learner(cfg, b.policy, 6)
+    s = learner.with_prior(learner.init(), data, None)
+    assert int(s.buffer.size) == n and int(s.env_steps) == 0  # prior data are not robot steps
+    np.testing.assert_array_equal(np.asarray(s.buffer.data.reward[:n]), data["reward"])
+
+
+def test_another_tasks_bundle_starts_the_actor_on_this_tasks_cell(tiny_bundle, full_run, tmp_path):
+    path, b = tiny_bundle
+    skill_dir = full_run[0] / "full" / "skill"
+    cfg = small_config(path, task="condenser", skill_path=str(skill_dir))
+    start = robot_learning.start_bundle(cfg, tmp_path, log=lambda s: None)
+    assert start.env_config.task == "condenser" and b.env_config.task == "l_insertion"
+    assert start.meta["provenance"]["init_policy"] == str(path)
+    for x, y in zip(jax.tree_util.tree_leaves(start.policy.arrays()), jax.tree_util.tree_leaves(b.policy.arrays())):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))  # the L actor and normaliser, unchanged
+    deploy.Deployer(start)  # a condenser bundle now: deployment's checks pass on the condenser cell
+    with pytest.raises(ValueError, match="unknown task"):
+        small_config(path, task="peg")

@@ -6,7 +6,7 @@ import dataclasses
 import pathlib
 from typing import Literal
 
-from hybrid_assembly.cli.common import Assignments, CommandFailed, assignments
+from hybrid_assembly.cli.common import Assignments, CommandFailed, Task, assignments
 from hybrid_assembly.paths import ASSETS_DIR
 
 WORLDS = Literal["nominal", "wide_starts", "tight_clearance", "shifted_fixture", "biased_sensor", "faulty_link"]
@@ -18,6 +18,8 @@ class RobotTrain:
 
     bundle: pathlib.Path = ASSETS_DIR / "bundles" / "hgcil_sac_p14"
     """The bundle the actor and observation normaliser start from (default: the nominal-cell bundle)."""
+    task: Task | None = None
+    """The cell's task (default: the bundle's); another task's bundle starts the actor, the task's skill is trained first."""
     robot: Literal["mujoco", "ur-rtde"] = "mujoco"
     """The simulated UR3e (native MuJoCo) or the real arm through ur-rtde (never run on hardware)."""
     host: str = "192.168.1.10"
@@ -50,6 +52,20 @@ class RobotTrain:
     """Continue the run in this folder from its last checkpoint (every other flag is ignored)."""
     set: Assignments = ()
     """Other RobotTrainConfig fields as FIELD=VALUE (updates_per_step, max_action_change, sac.init_alpha, ...)."""
+    armed: bool = False
+    """With --robot ur-rtde: confirm the checks of docs/robot_training.md (workspace clear, speed and force
+    limits, the stop within reach); without it the command lists them and moves nothing."""
+
+
+CHECKS = """before training on a real arm, check (docs/robot_training.md#before-a-real-cell):
+  1. the workspace is clear: nothing but the part, its fixture and the gripper within the arm's reach;
+  2. the controller's safety configuration limits joint speed and TCP force (a reduced-mode profile),
+     and the protective stop is armed; the policy's own limits are not a safety function;
+  3. the emergency stop is within the operator's reach for the whole run, and Ctrl-C (or touching
+     RUN/STOP) is how the run is stopped and saved;
+  4. the F/T sensor is warm and zeroed at the start pose, and the fixture calibration (--fixture) is current;
+  5. the gripper holds the part, and the start poses are reachable from the home pose without collision.
+then run again with --armed."""
 
 
 def cmd_robot_train(a: RobotTrain) -> int:
@@ -57,10 +73,13 @@ def cmd_robot_train(a: RobotTrain) -> int:
     stopped, the learner saved, exit 130; a failure on the robot: exit 1."""
     from hybrid_assembly.deployment import robot_learning as rl
 
+    robot = rl.read_config(a.resume).robot if a.resume is not None else a.robot
+    if robot == "ur-rtde" and not a.armed:
+        raise ValueError(CHECKS)
     if a.resume is not None:
         cfg, out, resume = rl.read_config(a.resume), a.resume, True
     else:
-        fields = dict(robot=a.robot, host=a.host, world=a.world, fixture_shift=a.fixture_shift,
+        fields = dict(task=a.task, robot=a.robot, host=a.host, world=a.world, fixture_shift=a.fixture_shift,
                       sensor_bias=a.sensor_bias, fixture=None if a.fixture is None else str(a.fixture), steps=a.steps,
                       episodes=a.episodes, learner=a.learner, realtime=a.realtime, eval_episodes=a.eval_episodes,
                       eval_every=a.eval_every, seed=a.seed)

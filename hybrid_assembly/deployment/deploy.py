@@ -354,20 +354,23 @@ class _Episode:
                 gains = dep._gains_of(action)
             w_sum = np.zeros(6)
             for _ in range(cfg.n_substeps):
-                out = dep._tick(kin, raw, tick, gains, target, calib)
                 q_prev = np.asarray(tick.q_target, float)
+                out = dep._tick(kin, raw, tick, gains, target, calib)
                 tick = out.state
-                w = np.asarray(out.wrench)
+                # one transfer per tick for what the robot side reads of it
+                w, ik_ok, jvel_limited, violated, q_cmd = jax.device_get(
+                    (out.wrench, out.ik_ok, out.jvel_limited, out.violated, tick.q_target))
+                w = np.asarray(w)
                 w_sum += w
                 f_n, t_n = float(np.linalg.norm(w[:3])), float(np.linalg.norm(w[3:]))
                 self.peak_f, self.peak_t = max(self.peak_f, f_n), max(self.peak_t, t_n)
-                code |= (0 if bool(out.ik_ok) else 1) | (2 if bool(out.jvel_limited) else 0) | (4 if bool(out.violated) else 0)
+                code |= (0 if ik_ok else 1) | (2 if jvel_limited else 0) | (4 if violated else 0)
                 if f_n > dep.config.hard_force_limit or t_n > dep.config.hard_torque_limit:
                     robot.stop()
                     code |= 8
                     outcome = "hard_limit"
                     break
-                q_cmd = np.asarray(tick.q_target, float)
+                q_cmd = np.asarray(q_cmd, float)
                 # UR3e joint speed limits, enforced again on what is sent (against the last command,
                 # as the fail-safe does; a no-op unless something upstream is wrong).
                 q_cmd = q_prev + np.clip(q_cmd - q_prev, -speed * dt, speed * dt)
@@ -378,7 +381,7 @@ class _Episode:
                     break
                 robot.send_joint_targets(q_cmd)
                 sent.append(q_cmd)
-                tick = tick.replace(q_target=jnp.asarray(q_cmd))
+                tick = tick.replace(q_target=np.asarray(q_cmd, np.float32))  # as jnp.asarray rounds it, no transfer
                 q_fk = q
                 unsafe = robot.safety_fault()
                 if unsafe is not None:
@@ -395,7 +398,7 @@ class _Episode:
                     break
                 q, qd = chk.q, chk.qd
                 kin = dep._kinematics(q_fk, q, qd)
-                raw = jnp.asarray(dep._raw_sensor(chk.wrench, q))
+                raw = np.asarray(dep._raw_sensor(chk.wrench, q), np.float32)
             last_action = action
             w_mean = jnp.asarray(w_sum / cfg.n_substeps, jnp.float32)
             if video is not None and isinstance(robot, MuJoCoRobot):

@@ -89,6 +89,13 @@ class RobotTrainConfig:
 
     bundle: str = "assets/bundles/hgcil_sac_p14"
     """The policy bundle the actor and the observation normaliser start from."""
+    task: str | None = None
+    """The cell's task (``envs.names()``; default: the bundle's). A bundle of another task only
+    starts the actor and its normaliser, as the paper started tasks 2 and 3 on the robot from the
+    L policy (``train --set init_policy=``): the task's skill policy is then trained on its
+    shipped demonstrations (or taken from ``skill_path``) before the first episode."""
+    skill_path: str | None = None
+    """With another task's bundle: a trained skill policy folder of this task (``skill train``)."""
     robot: Literal["mujoco", "ur-rtde"] = "mujoco"
     """The simulated UR3e (native MuJoCo) or the real arm through ur-rtde (never run on hardware)."""
     host: str = "192.168.1.10"
@@ -103,6 +110,10 @@ class RobotTrainConfig:
     """Overrides the world's F/T drift after zeroing [N, N m, sensor frame]."""
     fixture: str | None = None
     """A fixture calibration file (``deploy run --fixture``): the fixture's measured pose."""
+    run: str | None = None
+    """A simulation run (``train``'s folder) whose last checkpoint also gives the learner its
+    replay (the newest transitions, as prior data beside the robot's) and, where its critics saw
+    only the observation (``privileged_critic=false``), its critics and temperature."""
     steps: int = 30_000
     """Training policy steps on the robot (the paper's robot budgets: 30K for task 2, 20K for task 3)."""
     episodes: int | None = None
@@ -164,6 +175,11 @@ class RobotTrainConfig:
             raise ValueError("--world, --fixture-shift and --sensor-bias change the simulated robot's world; "
                              "a real cell is what it is")
         stress.conditions_named([self.world])  # raises naming the known ones
+        if self.task is not None:
+            from hybrid_assembly import envs
+
+            if self.task not in envs.names():
+                raise ValueError(f"unknown task {self.task!r}; choose from {envs.names()}")
         if not 0.0 < self.retract_speed <= 1.0:
             raise ValueError(f"retract_speed must be in (0, 1] rad/s, got {self.retract_speed}")
         deploy.ActionLimits(self.max_action_change)  # validates it
@@ -232,6 +248,70 @@ def transitions(env_cfg, log: EpisodeLog, rewards=None) -> Transition:
                       last=end.astype(np.float32))
 
 
+def episode_order(data: dict, size: int, position: int, stride: int) -> dict:
+    """A lockstep replay's transitions (``stride`` envs wrote one step each into consecutive
+    slots of a ring of ``size`` filled slots, next write at ``position``) laid out env after
+    env, each env's steps in time order: the order a one-robot replay keeps (slot ``i + 1`` is
+    the step after slot ``i``). Each env's last transition is marked ``last`` (an n-step chain
+    stops there; its discount is untouched, so it bootstraps as a cut)."""
+    cap = len(data["reward"])
+    if size == 0:
+        return {k: v[:0] for k, v in data.items()}
+    if cap % stride or size % stride:
+        raise ValueError(f"a replay of {size} filled of {cap} slots was not written by {stride} lockstep envs")
+    order = np.arange(size) if size < cap else (position + np.arange(cap)) % cap  # oldest first
+    per_env = order.reshape(-1, stride).T  # [env, step]
+    idx = per_env.reshape(-1)
+    out = {k: np.asarray(v)[idx] for k, v in data.items()}
+    last = np.asarray(out["last"], np.float32).copy()
+    last[np.arange(stride) * per_env.shape[1] + per_env.shape[1] - 1] = 1.0
+    out["last"] = last
+    return out
+
+
+def prior_from_run(run_dir: pathlib.Path, bundle_meta: dict, obs_size: int, act_size: int, hidden,
+                   capacity: int) -> tuple[dict, dict | None, str]:
+    """``(transitions, critic_leaves or None, note)`` from a simulation run's last checkpoint:
+    the newest ``capacity`` transitions of one seed's replay in :func:`episode_order`, and its
+    critics, target critics, their optimiser state and temperature if they saw only the
+    observation. The seed is the bundle's (its ``provenance.seed``) when the bundle came from
+    this run, else the run's first."""
+    from hybrid_assembly.learning import runs
+
+    run_dir = pathlib.Path(run_dir)
+    tcfg, _ = runs.read_config(run_dir)
+    prov = bundle_meta.get("provenance") or {}
+    seeds = [tcfg.seed + i for i in range(tcfg.num_seeds)]
+    same = pathlib.Path(str(prov.get("run_dir", ""))).resolve() == run_dir.resolve()
+    seed = int(prov["seed"]) if same and prov.get("seed") in seeds else seeds[0]
+    i = seeds.index(seed)
+    epoch, arrays = checkpoints.load_checkpoint_arrays(run_dir, prefix="buffer.")
+    data = {f: arrays[f"buffer.data.{f}"][i] for f in ("obs", "action", "reward", "discount", "next_obs", "last")
+            if f"buffer.data.{f}" in arrays}
+    if "last" not in data:
+        raise checkpoints.RunError(f"{run_dir}: its replay has no episode ends ('last'); it is too old to use")
+    if data["obs"].shape[-1] != obs_size or data["action"].shape[-1] != act_size:
+        raise ValueError(f"{run_dir}: its transitions (obs {data['obs'].shape[-1]}, action {data['action'].shape[-1]}) "
+                         f"do not fit the bundle (obs {obs_size}, action {act_size})")
+    size, position = int(arrays["buffer.size"][i]), int(arrays["buffer.position"][i])
+    ordered = episode_order(data, size, position, tcfg.num_envs)
+    n, envs_ = len(ordered["reward"]), tcfg.num_envs
+    if n > capacity:  # the newest steps of every env (each env's chain still ends at its own last step)
+        steps, per = n // envs_, max(1, capacity // envs_)
+        keep = np.concatenate([e * steps + np.arange(steps - per, steps) for e in range(envs_)])
+        ordered = {k: v[keep] for k, v in ordered.items()}
+    note = f"{len(ordered['reward'])} transitions of seed {seed} of {run_dir} (epoch {epoch})"
+    if tcfg.privileged_critic:
+        return ordered, None, note + "; its critics saw the true cell (privileged_critic), which a robot cannot " \
+                                     "give, so the critics start fresh"
+    if tuple(tcfg.sac.hidden) != tuple(hidden):
+        return ordered, None, note + f"; its critics' layers {tuple(tcfg.sac.hidden)} differ, so they start fresh"
+    _, crit = checkpoints.load_checkpoint_arrays(run_dir, epoch, prefix="sac.")
+    leaves = {k: v[i] for k, v in crit.items()
+              if k.startswith(("sac.critic_params", "sac.target_critic_params", "sac.critic_opt_state", "sac.log_alpha"))}
+    return ordered, leaves, note + " and its critics and temperature"
+
+
 # ----------------------------------------------------------------------------- the learner's state
 
 
@@ -290,6 +370,32 @@ class Learner:
                              m2=jnp.square(jnp.asarray(pol.norm.std, jnp.float32)) * (w - 1.0))
         return LearnerState(sac=state, buffer=replay.init(cfg.replay_capacity, example), obs_stats=stats, key=k_run,
                             env_steps=jnp.zeros((), jnp.int32), episodes=jnp.zeros((), jnp.int32))
+
+    def with_prior(self, s: LearnerState, data: dict, critic: dict | None) -> LearnerState:
+        """``s`` with prior transitions written to its replay (not counted as robot steps) and,
+        if given, the critic leaves of a simulation run (named by tree path, ``sac.``...)."""
+        n = len(data["reward"])
+        if n:
+            if n > s.buffer.capacity:
+                raise ValueError(f"{n} prior transitions do not fit the replay's {s.buffer.capacity} slots")
+            tr = Transition(obs=data["obs"], action=data["action"], reward=data["reward"], discount=data["discount"],
+                            next_obs=data["next_obs"], last=data["last"])
+            buf = replay.insert(s.buffer, jax.tree.map(jnp.asarray, tr))
+            s = s.replace(buffer=buf)
+        if critic:
+            names = checkpoints.leaf_names(s)
+            leaves = jax.tree_util.tree_leaves(s)
+            have = dict(zip(names, range(len(names))))
+            missing = [k for k in critic if k not in have]
+            if missing:
+                raise ValueError(f"the run's critic leaves {missing[:3]} have no place in this learner")
+            for k, v in critic.items():
+                j = have[k]
+                if tuple(v.shape) != tuple(leaves[j].shape):
+                    raise ValueError(f"the run's {k} is {v.shape}, this learner's {leaves[j].shape}")
+                leaves[j] = jnp.asarray(v, leaves[j].dtype)
+            s = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(s), leaves)
+        return s
 
     def policy(self, s: LearnerState) -> Policy:
         """The policy the actor acts with: the current actor and normaliser."""
@@ -445,6 +551,43 @@ def retract(robot: robots.Robot, sent: np.ndarray, speed: float, dt: float, hard
     return ticks
 
 
+def start_bundle(cfg: RobotTrainConfig, out: pathlib.Path, log: Callable[[str], None] = print) -> bundle_lib.Bundle:
+    """The bundle the run starts from, copied to ``out/start_bundle`` (what a resume and export
+    read). With ``cfg.task`` another than the bundle's, a bundle of that task: its env config
+    (nominal cell) and framework, its skill policy (trained on the task's demonstrations into
+    ``out/skill``, or ``cfg.skill_path``) and the given bundle's actor and normaliser."""
+    import shutil
+
+    from hybrid_assembly import envs
+    from hybrid_assembly.envs import cell
+    from hybrid_assembly.learning import train
+
+    src = bundle_lib.load(pathlib.Path(cfg.bundle))
+    task = cfg.task or src.env_config.task
+    if task not in envs.names():
+        raise ValueError(f"unknown task {task!r}; choose from {envs.names()}")
+    if task == src.env_config.task:
+        if cfg.skill_path:
+            raise ValueError("skill_path is for starting another task's cell from this bundle (--task)")
+        shutil.copytree(pathlib.Path(cfg.bundle), out / "start_bundle", dirs_exist_ok=True)
+        return bundle_lib.load(out / "start_bundle")
+    tcfg = train.make_config("cpu", {"framework": src.framework, "subgoal_every": src.subgoal_every,
+                                     "env.action_space": src.env_config.action_space, "skill_path": cfg.skill_path,
+                                     "sac.hidden": tuple(src.policy.hidden), "normalize_obs": bool(src.policy.normalize)},
+                             task=task, uncertainty="nominal")
+    log(f"starting the {task} cell from the {src.env_config.task} policy {cfg.bundle}")
+    pol, reference = train.trajectory_level(tcfg, out, log)
+    genv = train.build_env(tcfg, pol, reference)
+    train.check_init_policy(tcfg, src.policy, genv.observation_size, genv.action_size)
+    bundle_lib.write(out / "start_bundle", env_config=tcfg.env, framework=tcfg.framework,
+                     subgoal_every=tcfg.subgoal_every, policy=src.policy, skill_policy=pol, reference=reference,
+                     lead=float(genv.lead), model_sha256=cell.model_digest(tcfg.env.scene),
+                     provenance={"init_policy": cfg.bundle, "init_policy_task": src.env_config.task,
+                                 "train_config": {**configs.to_dict(tcfg), "sac": configs.to_dict(cfg.sac)},
+                                 "note": "another task's actor and normaliser with this task's skill policy"})
+    return bundle_lib.load(out / "start_bundle")
+
+
 def _summary_row(kind: str, episode: int, env_steps: int, wall: float, **kw) -> dict:
     return {"kind": kind, "episode": episode, "env_steps": env_steps, "robot_time_s": None, "wall_s": round(wall, 2), **kw}
 
@@ -454,14 +597,21 @@ _act_sample = jax.jit(lambda p, o, k: p.act(o, k, deterministic=False))
 
 
 def evaluate(dep: deploy.Deployer, policy: Policy, starts: np.ndarray, limits: deploy.ActionLimits,
-             max_steps: int | None, stop: Callable[[], None]) -> dict:
+             max_steps: int | None, stop: Callable[[], None], progress: Callable[[str], None] = lambda s: None) -> dict:
     """The deterministic policy from every held-out start: success with its 95 % interval, mean
-    time to insert, peak force (mean and max), outcomes."""
+    time to insert, peak force (mean and max), outcomes. ``progress`` gets a line every quarter."""
+
     def actor(obs, step):
         stop()
         return np.asarray(_act_deterministic(policy, jnp.asarray(obs)))
 
-    eps = [dep.run_episode(dep.start_joints(p0), max_steps, actor=actor, limits=limits).summary for p0 in starts]
+    eps, t0 = [], time.perf_counter()
+    every = max(1, len(starts) // 4)
+    for i, p0 in enumerate(starts):
+        eps.append(dep.run_episode(dep.start_joints(p0), max_steps, actor=actor, limits=limits).summary)
+        if (i + 1) % every == 0 and i + 1 < len(starts):
+            progress(f"  held-out {i + 1}/{len(starts)}: {sum(e['success'] for e in eps)} seated "
+                     f"({time.perf_counter() - t0:.0f} s)")
     k = sum(e["success"] for e in eps)
     lo, hi = wilson_interval(k, len(eps))
     times = [e["time_to_insert_s"] for e in eps if e["time_to_insert_s"]]
@@ -541,7 +691,13 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
     from hybrid_assembly.learning.loggers import Loggers
 
     out = pathlib.Path(out)
-    b = bundle_lib.load(pathlib.Path(cfg.bundle))
+    if resume:
+        b = bundle_lib.load(out / "start_bundle")
+    else:
+        if checkpoints.checkpoint_epochs(out):
+            raise checkpoints.RunError(f"{out} already holds a run; resume it with --resume or choose another --out")
+        out.mkdir(parents=True, exist_ok=True)
+        b = start_bundle(cfg, out, log)
     env_cfg = b.world_config
     calib = robots.FixtureCalibration.load(pathlib.Path(cfg.fixture)) if cfg.fixture else None
     arm = robot if robot is not None else make_robot(cfg, b)
@@ -559,15 +715,14 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
         history = meta["history"]
         log(f"resumed {out} at training episode {int(state.episodes)} ({int(state.env_steps)} robot steps)")
     else:
-        if (out / "checkpoints").exists() and checkpoints.checkpoint_epochs(out):
-            raise checkpoints.RunError(f"{out} already holds a run; resume it with --resume or choose another --out")
-        out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps({"config": configs.to_dict(cfg), "command": command or {}}, indent=1))
         (out / RUN_MARKER).write_text(json.dumps({"bundle": cfg.bundle, "task": env_cfg.task}) + "\n")
-        import shutil
-
-        shutil.copytree(pathlib.Path(cfg.bundle), out / "start_bundle", dirs_exist_ok=True)
         state = learner.init()
+        if cfg.run:
+            data, critic, note = prior_from_run(pathlib.Path(cfg.run), b.meta, learner.obs_size, learner.act_size,
+                                                cfg.sac.hidden, cfg.replay_capacity - ep_len * 20)
+            state = learner.with_prior(state, data, critic)
+            log(f"from the simulation run: {note}")
     rewards = _step_rewards(env_cfg)
     loggers = Loggers(out)
     loggers.config(configs.to_dict(cfg))
@@ -599,7 +754,7 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
 
     def run_eval(s: LearnerState):
         t_e = time.perf_counter()
-        res = evaluate(dep, learner.policy(s), held_out, limits, cfg.max_steps, check_stop)
+        res = evaluate(dep, learner.policy(s), held_out, limits, cfg.max_steps, check_stop, log)
         row = _summary_row("eval", int(s.episodes), int(s.env_steps), time.perf_counter() - t0, **res)
         row["robot_time_s"] = int(s.env_steps) * dt
         history.append(row)
@@ -616,7 +771,8 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
 
     try:
         if not any(r["kind"] == "eval" for r in history):
-            log(f"robot train: {cfg.bundle} on {cfg.robot} (world {cfg.condition.name}), {cfg.steps} steps, learner "
+            log(f"robot train: {cfg.bundle} on {cfg.robot}, {env_cfg.task} cell (world {cfg.condition.name}), "
+                f"{cfg.steps} steps, learner "
                 f"{cfg.learner}, {cfg.updates_per_step:g} updates per step; evaluating the start policy on "
                 f"{len(held_out)} held-out starts ...")
             run_eval(state)

@@ -32,6 +32,12 @@ class GuardResult:
     stop: str | None = None
 
 
+def _finite(*xs) -> bool:
+    """Whether every reading is finite (:func:`hybrid_assembly.robot.sensor_faults.finite`, in numpy
+    on the robot's side of every tick)."""
+    return all(bool(np.all(np.isfinite(x))) for x in xs)
+
+
 class SensorGuard:
     """Per-episode state of the checks; :meth:`reset` at each episode's start."""
 
@@ -50,7 +56,7 @@ class SensorGuard:
         self.counts = {k: 0 for k in CODES}
         self._stamp = stamp
         q, qd, w = (np.asarray(x, float) for x in (q, qd, wrench))
-        if not bool(sf.finite(q, qd, w)):
+        if not _finite(q, qd, w):
             self.counts["nonfinite"] += 1
             self._state = None
             return GuardResult(q, qd, w, CODES["nonfinite"], "non-finite reading at the episode's start")
@@ -68,7 +74,8 @@ class SensorGuard:
         f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
         out = self._check(self._state, f32(q), f32(qd), f32(w), np.bool_(fresh), f32(q_sent), f32(q_sent_before))
         self._state = out.state
-        if fresh and bool(sf.finite(q, qd, w)):
+        out = jax.device_get(out)  # one transfer for every verdict below
+        if fresh and _finite(q, qd, w):
             self._stamp = stamp
         code, stop = int(out.code), int(out.stop)
         for k, bit in CODES.items():
