@@ -138,6 +138,7 @@ def _state_leaves(run_dir):
     return ep, arrays
 
 
+@pytest.mark.slow
 def test_robot_train_stops_on_the_operator_and_resumes_to_the_same_result(tiny_bundle, tmp_path):
     path = tiny_bundle[0]
     cfg = small_config(path)

@@ -342,6 +342,9 @@ def _masked_stats(stats: RunningStats, x: jax.Array, mask: jax.Array) -> Running
     return RunningStats(count=total, mean=mean, m2=m2)
 
 
+_JITTED: dict = {}
+
+
 class Learner:
     """The learner's jitted functions for one run: init, adding an episode, a chunk of updates."""
 
@@ -353,8 +356,13 @@ class Learner:
         if cfg.replay_capacity < self.pad:
             raise ValueError(f"replay_capacity ({cfg.replay_capacity}) must hold one episode ({self.pad} steps)")
         self.obs_size, self.act_size = obs_size, act_size
-        self._add = jax.jit(self._add_fn)
-        self._learn = jax.jit(self._learn_fn)
+        # What the jitted functions read of this learner (static); learners that agree on it (the
+        # runs of one process: a test's, a resume's) share one compilation.
+        key = (cfg.sac, cfg.update_chunk, cfg.n_step, self.pad, obs_size, act_size, tuple(start.hidden),
+               bool(start.normalize))
+        if not start.normalize or key not in _JITTED:  # without normalisation the bundle's norm is baked in
+            _JITTED[key] = (jax.jit(self._add_fn), jax.jit(self._learn_fn))
+        self._add, self._learn = _JITTED[key]
 
     def init(self) -> LearnerState:
         cfg, pol = self.cfg, self.start
