@@ -18,6 +18,8 @@ class RobotTrain:
 
     bundle: pathlib.Path = ASSETS_DIR / "bundles" / "hgcil_sac_p14"
     """The bundle the actor and observation normaliser start from (default: the nominal-cell bundle)."""
+    run: pathlib.Path | None = None
+    """A simulation run ('train' folder): its replay seeds the learner's, and its critics too where they were not privileged."""
     task: Task | None = None
     """The cell's task (default: the bundle's); another task's bundle starts the actor, the task's skill is trained first."""
     robot: Literal["mujoco", "ur-rtde"] = "mujoco"
@@ -79,7 +81,7 @@ def cmd_robot_train(a: RobotTrain) -> int:
     if a.resume is not None:
         cfg, out, resume = rl.read_config(a.resume), a.resume, True
     else:
-        fields = dict(task=a.task, robot=a.robot, host=a.host, world=a.world, fixture_shift=a.fixture_shift,
+        fields = dict(run=None if a.run is None else str(a.run), task=a.task, robot=a.robot, host=a.host, world=a.world, fixture_shift=a.fixture_shift,
                       sensor_bias=a.sensor_bias, fixture=None if a.fixture is None else str(a.fixture), steps=a.steps,
                       episodes=a.episodes, learner=a.learner, realtime=a.realtime, eval_episodes=a.eval_episodes,
                       eval_every=a.eval_every, seed=a.seed)

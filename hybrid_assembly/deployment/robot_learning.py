@@ -368,9 +368,7 @@ class Learner:
         cfg, pol = self.cfg, self.start
         k_sac, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
         state = sac.init(k_sac, self.obs_size, self.act_size, cfg.sac)
-        state = state.replace(actor_params=jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), state.actor_params,
-                                                        pol.actor_params))
-        state = state.replace(actor_opt_state=sac._optimizers(cfg.sac)[0].init(state.actor_params))
+        state = sac.with_actor(state, pol.actor_params)
         example = Transition(jnp.zeros(self.obs_size), jnp.zeros(self.act_size), jnp.zeros(()), jnp.zeros(()),
                              jnp.zeros(self.obs_size), last=jnp.zeros(()))
         w = jnp.asarray(cfg.init_obs_weight, jnp.float32)
@@ -766,16 +764,11 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
         row = _summary_row("eval", int(s.episodes), int(s.env_steps), time.perf_counter() - t0, **res)
         row["robot_time_s"] = int(s.env_steps) * dt
         history.append(row)
-        loggers_scalars(int(s.env_steps), {k: v for k, v in res.items() if isinstance(v, float)})
+        loggers.scalars(int(s.env_steps), {k: v for k, v in res.items() if isinstance(v, float)})
         log(f"[eval] episode {int(s.episodes):4d}  robot {row['robot_time_s'] / 60:5.1f} min  held-out success "
             f"{res['eval_success']:.2f} [{res['eval_success_lo']:.2f}-{res['eval_success_hi']:.2f}] of "
             f"{len(held_out)}  time {res['eval_time_s']:.2f} s  peak {res['eval_peak_force']:.1f} N "
             f"(max {res['eval_peak_force_max']:.1f})  {res['eval_outcomes']}  ({time.perf_counter() - t_e:.0f} s)")
-
-    def loggers_scalars(step, values):
-        values = {k: v for k, v in values.items() if np.isfinite(v)}
-        for lg in loggers._all:
-            lg.scalars(step, values)
 
     try:
         if not any(r["kind"] == "eval" for r in history):
@@ -822,7 +815,7 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
                                **{k: float(m[k]) for k in ("critic_loss", "actor_loss", "alpha") if k in m})
             row["robot_time_s"] = int(s.env_steps) * dt
             history.append(row)
-            loggers_scalars(int(s.env_steps), {"train/return": row["return"], "train/success": float(summ["success"]),
+            loggers.scalars(int(s.env_steps), {"train/return": row["return"], "train/success": float(summ["success"]),
                                                "train/peak_force": summ["peak_force_n"]})
             log(f"episode {int(s.episodes):4d}  steps {int(s.env_steps):6d}/{cfg.steps}  robot "
                 f"{row['robot_time_s'] / 60:5.1f} min  {summ['outcome']:<14} return {row['return']:7.1f}  peak "

@@ -122,6 +122,13 @@ class Loggers:
         for lg in self._all:
             lg.config(cfg)
 
+    def scalars(self, step: int, values: dict[str, float]) -> None:
+        """Named scalars at ``step`` (robot training's per-episode and evaluation values); NaN
+        values (an evaluation with nothing seated has no time to insert) are left out."""
+        values = {k: float(v) for k, v in values.items() if math.isfinite(v)}
+        for lg in self._all:
+            lg.scalars(step, values)
+
     def epoch(self, rows: list[dict]) -> None:
         values = epoch_scalars(rows)
         for lg in self._all:

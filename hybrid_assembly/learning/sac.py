@@ -380,6 +380,13 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SA
     )
 
 
+def with_actor(state: SACState, actor_params: Any) -> SACState:
+    """``state`` with the actor's parameters replaced by ``actor_params`` (cast to its dtypes)
+    and a fresh Adam state for them: a learner that starts from another policy's actor."""
+    params = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), state.actor_params, actor_params)
+    return state.replace(actor_params=params, actor_opt_state=_optimizers(state.config)[0].init(params))
+
+
 def polyak(online: Any, target: Any, tau: float) -> Any:
     """Polyak averaging ``target <- tau * online + (1 - tau) * target`` (paper Alg. 1)."""
     return jax.tree_util.tree_map(lambda o, t: tau * o + (1.0 - tau) * t, online, target)
