@@ -280,6 +280,9 @@ def prior_from_run(run_dir: pathlib.Path, bundle_meta: dict, obs_size: int, act_
 
     run_dir = pathlib.Path(run_dir)
     tcfg, _ = runs.read_config(run_dir)
+    if capacity < tcfg.num_envs:
+        raise ValueError(f"replay_capacity leaves room for {max(capacity, 0)} prior transitions beside 20 episodes of "
+                         f"the robot's; raise it to use {run_dir}'s replay")
     prov = bundle_meta.get("provenance") or {}
     seeds = [tcfg.seed + i for i in range(tcfg.num_seeds)]
     same = pathlib.Path(str(prov.get("run_dir", ""))).resolve() == run_dir.resolve()
