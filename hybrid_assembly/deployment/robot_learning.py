@@ -597,8 +597,10 @@ def start_bundle(cfg: RobotTrainConfig, out: pathlib.Path, log: Callable[[str], 
     return bundle_lib.load(out / "start_bundle")
 
 
-def _summary_row(kind: str, episode: int, env_steps: int, wall: float, **kw) -> dict:
-    return {"kind": kind, "episode": episode, "env_steps": env_steps, "robot_time_s": None, "wall_s": round(wall, 2), **kw}
+def _summary_row(kind: str, episode: int, env_steps: int, policy_dt: float, wall: float, **kw) -> dict:
+    """One metrics.csv row; robot time is the training steps at the policy rate."""
+    return {"kind": kind, "episode": episode, "env_steps": env_steps, "robot_time_s": env_steps * policy_dt,
+            "wall_s": round(wall, 2), **kw}
 
 
 _act_deterministic = jax.jit(lambda p, o: p.act(o))
@@ -751,6 +753,9 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
         if stop_flag.is_set() or stop_file.exists():
             raise OperatorStop("stop file" if stop_file.exists() else "signal")
 
+    def spent(s: LearnerState) -> bool:  # the run's budget: robot steps, or training episodes
+        return int(s.env_steps) >= cfg.steps or (cfg.episodes is not None and int(s.episodes) >= cfg.episodes)
+
     def current() -> LearnerState:
         return thread.snapshot() if thread is not None else state
 
@@ -764,8 +769,7 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
     def run_eval(s: LearnerState):
         t_e = time.perf_counter()
         res = evaluate(dep, learner.policy(s), held_out, limits, cfg.max_steps, check_stop, log)
-        row = _summary_row("eval", int(s.episodes), int(s.env_steps), time.perf_counter() - t0, **res)
-        row["robot_time_s"] = int(s.env_steps) * dt
+        row = _summary_row("eval", int(s.episodes), int(s.env_steps), dt, time.perf_counter() - t0, **res)
         history.append(row)
         loggers.scalars(int(s.env_steps), {k: v for k, v in res.items() if isinstance(v, float)})
         log(f"[eval] episode {int(s.episodes):4d}  robot {row['robot_time_s'] / 60:5.1f} min  held-out success "
@@ -784,8 +788,8 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
             thread.start()
         while True:
             s = current()
-            n_ep, n_steps = int(s.episodes), int(s.env_steps)
-            if n_steps >= cfg.steps or (cfg.episodes is not None and n_ep >= cfg.episodes):
+            n_ep = int(s.episodes)
+            if spent(s):
                 break
             if thread is not None and thread.error is not None:
                 raise RuntimeError(f"the learner failed: {thread.error!r}") from thread.error
@@ -809,14 +813,13 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
             s = current()
             m = thread.last_metrics if thread is not None else metrics
             summ = ep.summary
-            row = _summary_row("train", int(s.episodes), int(s.env_steps), time.perf_counter() - t0,
+            row = _summary_row("train", int(s.episodes), int(s.env_steps), dt, time.perf_counter() - t0,
                                outcome=summ["outcome"], steps=summ["steps"], peak_force=round(summ["peak_force_n"], 2),
                                grad_steps=int(s.sac.step), learner_owed=max(0, learner.owed(s)),
                                rejected_actions=summ["rejected_actions"], clipped_actions=summ["clipped_actions"],
                                rate_limited_steps=summ["rate_limited_steps"], overruns=summ["overruns"],
                                **{"return": round(float(np.sum(tr.reward)), 3)},
                                **{k: float(m[k]) for k in ("critic_loss", "actor_loss", "alpha") if k in m})
-            row["robot_time_s"] = int(s.env_steps) * dt
             history.append(row)
             loggers.scalars(int(s.env_steps), {"train/return": row["return"], "train/success": float(summ["success"]),
                                                "train/peak_force": summ["peak_force_n"]})
@@ -828,7 +831,7 @@ def run(cfg: RobotTrainConfig, out: pathlib.Path, resume: bool = False, log: Cal
                    if summ["rate_limited_steps"] or summ["rejected_actions"] or summ["clipped_actions"] else "")
                 + f"  ({time.perf_counter() - t_ep:.1f} s)")
             retract(arm, ep.q_targets, cfg.retract_speed, env_cfg.control_dt, dep.config.hard_force_limit)
-            finished = int(s.env_steps) >= cfg.steps or (cfg.episodes is not None and int(s.episodes) >= cfg.episodes)
+            finished = spent(s)
             if cfg.eval_every and int(s.episodes) % cfg.eval_every == 0 and not finished:
                 run_eval(s)
             if int(s.episodes) % cfg.checkpoint_every == 0 and not finished:
