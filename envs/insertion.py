@@ -33,7 +33,8 @@ and :meth:`InsertionEnv.step` (the skill level's sub-goals, set before each obse
 built), or :func:`set_target` sets it. Reward is the paper's eq. (1) (:mod:`hybrid_assembly.robot.reward`), its terms in
 ``state.metrics``. An episode ends on success (seated within ``goal_tol_pos`` /
 ``goal_tol_rot`` of ``p_h``), on excessive force (fail-safe, gamma = -50), on a non-finite
-state, or after ``episode_length`` steps.
+state, or after ``episode_length`` steps; ``state.info['truncation']`` is 1 when an episode ends
+by that time limit alone (the value of what follows is bootstrapped), as Brax's wrappers read it.
 
 The class implements Brax's ``Env`` interface, so Brax's wrappers and trainers run on it. All
 per-env state is in ``pipeline_state`` (:class:`InsertionState`: physics, the controller's
@@ -543,7 +544,7 @@ class InsertionEnv(brax_base.Env):
         obs = self.observe(ps.target, meas.p, ps.wrench, meas.p_dot, ps.step, ps.last_action)
         metrics = {k: jnp.zeros((), jnp.float32) for k in self.metric_keys}
         return brax_base.State(pipeline_state=ps, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
-                               metrics=metrics, info={})
+                               metrics=metrics, info={"truncation": jnp.zeros((), jnp.float32)})
 
     def observe(self, target, p, wrench, p_dot, step, last_action) -> jnp.ndarray:
         """The policy's observation (layout in the module doc) from what a robot has: the
@@ -660,8 +661,10 @@ class InsertionEnv(brax_base.Env):
     @staticmethod
     def terminal(state: brax_base.State) -> jax.Array:
         """Whether each episode that ``state`` ends, ends in a terminal state (no bootstrap:
-        :func:`terminal_rule`); an end that is not terminal is the time limit, a truncation.
-        What training's discount and the Brax wrappers' ``truncation`` read."""
+        :func:`terminal_rule`, from ``state.metrics``); an end that is not terminal is the time
+        limit, a truncation. :meth:`step` writes the same as ``state.info['truncation']``, which
+        training's discount reads; Brax's EpisodeWrapper overwrites that key with its own rule,
+        so :class:`hybrid_assembly.learning.brax_training.TruncationWrapper` restores it from this."""
         m = state.metrics
         sensor_stop = m["sensor_stop"] > 0 if "sensor_stop" in m else jnp.zeros_like(m["success"], bool)
         return terminal_rule(m["success"] > 0, state.pipeline_state.tick.stopped, sensor_stop, m["nan"] > 0)
@@ -694,7 +697,8 @@ class InsertionEnv(brax_base.Env):
         p_rew, f_rew = self.reward_inputs(ps, meas.p)
         terms = reward.reward_terms(cfg.reward, spatial.pose_error(ps.target, p_rew), f_goal - f_rew,
                                     success, force_violation, ps.step, cfg.episode_length, action[:6])
-        done = terminal_rule(success, stopped, sensor_stop, nan) | (ps.step >= cfg.episode_length)
+        terminal = terminal_rule(success, stopped, sensor_stop, nan)
+        done = terminal | (ps.step >= cfg.episode_length)
         r = jnp.where(nan, 0.0, terms["total"])
         metrics = {
             "r_pose": terms["r_pose"], "r_force": terms["r_force"], "r_gamma": terms["r_gamma"], "r_motion": terms["r_motion"],
@@ -709,8 +713,10 @@ class InsertionEnv(brax_base.Env):
         if retarget is not None:
             ps = ps.replace(target=retarget(ps, meas.p))
         obs = self.observe(ps.target, meas.p, ps.wrench, meas.p_dot, ps.step, ps.last_action)
+        # ``truncation`` as Brax's wrappers read it: an end that is not terminal (the time limit).
+        info = {**state.info, "truncation": (done & ~terminal).astype(jnp.float32)}
         return state.replace(pipeline_state=ps, obs=obs, reward=jnp.asarray(r, jnp.float32),
-                             done=done.astype(jnp.float32), metrics=metrics)
+                             done=done.astype(jnp.float32), metrics=metrics, info=info)
 
 
 @struct.dataclass

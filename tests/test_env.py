@@ -97,6 +97,25 @@ def test_nan_ends_the_episode(env, jit_env):
     assert np.isfinite(np.asarray(out.obs)).all() and np.isfinite(float(out.reward))
 
 
+def test_the_time_limit_alone_is_a_truncation_in_info(env, jit_env):
+    """``state.info['truncation']`` as Brax's wrappers read it: 1 only for an end by the time
+    limit; a terminal end (here a non-finite state) on the same last step is not one."""
+    reset, step = jit_env
+    s = reset(jax.random.PRNGKey(0))
+    a = jnp.zeros(env.action_size)
+    assert float(s.info["truncation"]) == 0.0
+    mid = step(s, a)
+    assert float(mid.done) == 0.0 and float(mid.info["truncation"]) == 0.0
+    ps = s.pipeline_state
+    last = s.replace(pipeline_state=ps.replace(step=jnp.asarray(env.config.episode_length - 1, ps.step.dtype)))
+    out = step(last, a)
+    assert float(out.done) == 1.0 and float(out.metrics["success"]) == 0.0 and float(out.info["truncation"]) == 1.0
+    bad = last.replace(pipeline_state=last.pipeline_state.replace(
+        data=ps.data.replace(qvel=ps.data.qvel.at[0].set(jnp.nan))))
+    out = step(bad, a)
+    assert float(out.done) == 1.0 and float(out.info["truncation"]) == 0.0
+
+
 def test_fixture_belief_error_moves_the_task_frame_not_the_fixture():
     """With a fixture belief error in the uncertainty every episode draws where the robot
     believes the fixture is: the start pose and the measurement are in that believed frame, the

@@ -181,6 +181,34 @@ def test_resume_is_bit_exact(full_run):
         runs.resume(run_dir / "nothing-here", log=lambda s: None)
 
 
+def test_a_checkpoint_from_before_the_truncation_leaf_resumes_bit_exact(full_run):
+    """The env state's ``info['truncation']`` is newer than some checkpoints (a run under way when
+    it was added): a checkpoint without it resumes, the flag zero-filled, to the same end state
+    and history as a run never stopped."""
+    import orbax.checkpoint as ocp
+
+    run_dir, full = full_run
+    d = run_dir / "before_truncation"
+    runs.start(tiny_config(), d, log=lambda s: None, max_epochs=1)
+    trainer = runs.get_trainer(tiny_config(), skill.load(d / "skill"), None)
+    mngr = checkpoints.manager(d, 3)
+    ts, meta = checkpoints.restore_checkpoint(mngr, 1, trainer)
+    names = checkpoints.leaf_names(ts)
+    assert "env_state.info.truncation" in names
+    held = [n not in checkpoints.ADDED_LEAVES for n in names]
+    policy = mngr.restore(1, args=ocp.args.Composite(policy=ocp.args.StandardRestore()))["policy"]
+    old = [(n, x) for n, x, h in zip(names, jax.tree.leaves(ts), held) if h and x.size]
+    mngr.delete(1)
+    old_meta = {**meta, "signature": [x for x, h in zip(checkpoints.signature(ts), held) if h]}
+    mngr.save(1, args=ocp.args.Composite(meta=ocp.args.JsonSave(old_meta), policy=ocp.args.StandardSave(policy),
+                                         state=ocp.args.StandardSave(checkpoints._nest(*zip(*old)))))
+    mngr.wait_until_finished()
+    rest = runs.resume(d, log=lambda s: None)
+    assert _leaves_equal(full.state, rest.state)
+    strip = lambda h: [{k: v for k, v in r.items() if k not in ("wall_s", "env_steps_per_s")} for r in h]
+    assert json.dumps(strip(rest.history)) == json.dumps(strip(full.history))
+
+
 def test_checkpoint_arrays_are_named_by_tree_path(full_run, tmp_path):
     """Checkpoint leaves are stored under their tree paths, so they can be listed and read without
     the trainer; checkpoints of the older index layout still restore exactly."""

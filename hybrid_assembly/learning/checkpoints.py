@@ -53,6 +53,26 @@ LAYOUT = "tree_paths"
 this layout (no ``layout`` in their meta) keyed the leaves by flat index and still restore."""
 
 
+ADDED_LEAVES = ("env_state.info.truncation",)
+"""Train-state leaves newer than some checkpoints. A checkpoint stored before one was added
+restores with it zero-filled: each is rewritten by the next env step before anything reads it,
+so the resume stays exact. (``env_state.info.truncation``: the env's own truncation flag.)"""
+
+
+def _stored_leaves(names: list[str], abstract, meta: dict, what: str) -> list[bool]:
+    """Which of the state's leaves (``names``, of ``abstract``) the checkpoint with ``meta``
+    holds: all of them, or all but some of :data:`ADDED_LEAVES`; a :class:`RunError` otherwise."""
+    sig = signature(abstract)
+    if meta.get("signature") == sig:
+        return [True] * len(names)
+    if meta.get("layout") == LAYOUT:
+        held = [n not in ADDED_LEAVES for n in names]
+        if [x for x, h in zip(sig, held) if h] == meta.get("signature"):
+            return held
+    raise RunError(f"the checkpoint's state does not have this config's shapes ({what} differ); "
+                   "it cannot be resumed with this config")
+
+
 def _key_name(k) -> str:
     tu = jax.tree_util
     if isinstance(k, tu.GetAttrKey):
@@ -136,18 +156,16 @@ def restore_checkpoint(mngr, epoch: int, trainer: train.Trainer):
 
     meta = read_meta(mngr, epoch)
     abstract = jax.eval_shape(trainer.init)
-    if meta.get("signature") != signature(abstract):
-        raise RunError("the checkpoint's state does not have this config's shapes (num_envs, num_seeds, networks, "
-                       "replay_capacity or action space differ); it cannot be resumed with this config")
     treedef = jax.tree_util.tree_structure(abstract)
     flat = jax.tree_util.tree_leaves(abstract)
     shard = jax.tree_util.tree_leaves(trainer.shardings)
     names = leaf_names(abstract) if meta.get("layout") == LAYOUT else [f"{i:05d}" for i in range(len(flat))]
-    specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s) for a, s in zip(flat, shard)]
-    target = _nest(names, specs)
+    held = _stored_leaves(names, abstract, meta, "num_envs, num_seeds, networks, replay_capacity or action space")
+    specs = [(n, jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s)) for n, a, s, h in zip(names, flat, shard, held) if h]
+    target = _nest([n for n, _ in specs], [x for _, x in specs])
     leaves = mngr.restore(epoch, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
-    full = [_lookup(leaves, n) if a.size else jax.device_put(np.zeros(a.shape, a.dtype), s)
-            for n, a, s in zip(names, flat, shard)]
+    full = [_lookup(leaves, n) if a.size and h else jax.device_put(np.zeros(a.shape, a.dtype), s)
+            for n, a, s, h in zip(names, flat, shard, held)]
     ts = jax.tree_util.tree_unflatten(treedef, full)
     return ts, meta
 
@@ -160,14 +178,13 @@ def restore_tree(mngr, step: int, abstract):
     import orbax.checkpoint as ocp
 
     meta = read_meta(mngr, step)
-    if meta.get("signature") != signature(abstract):
-        raise RunError("the checkpoint's state does not have this config's shapes (networks, replay capacity or "
-                       "action space differ); it cannot be resumed with this config")
     names, flat = leaf_names(abstract), jax.tree_util.tree_leaves(abstract)
+    held = _stored_leaves(names, abstract, meta, "networks, replay capacity or action space")
     dev = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
-    target = _nest(names, [jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev) for a in flat])
+    specs = [(n, jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev)) for n, a, h in zip(names, flat, held) if h]
+    target = _nest([n for n, _ in specs], [x for _, x in specs])
     leaves = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
-    full = [_lookup(leaves, n) if a.size else np.zeros(a.shape, a.dtype) for n, a in zip(names, flat)]
+    full = [_lookup(leaves, n) if a.size and h else np.zeros(a.shape, a.dtype) for n, a, h in zip(names, flat, held)]
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(abstract), full), meta
 
 

@@ -15,9 +15,9 @@ distribution), logs (a progress line, CSV, TensorBoard) and checkpoints (orbax).
 Transitions store raw observations; the policy (:class:`hybrid_assembly.learning.policy.Policy`: the
 running observation normaliser of ``normalize_obs`` + the actor, :func:`policy_of`) acts, and its
 normaliser is applied to sampled batches, with the current statistics.
-Terminal transitions (seated, force fail-safe, non-finite state) have ``discount = 0``; the
-500-step cut and a stop of the sensor checks (injected faults, ``env.sensor_faults``: not the
-policy's doing) are truncations (``discount = 1``).
+Terminal transitions (seated, force fail-safe, a stop of the sensor checks, non-finite state:
+:func:`hybrid_assembly.envs.insertion.terminal_rule`) have ``discount = 0``; the 500-step cut
+is a truncation (``discount = 1``), read from the env's ``state.info['truncation']``.
 """
 
 from __future__ import annotations
@@ -429,7 +429,7 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         action, noise = behaviour_actions(cfg, policy_of(cfg, ts), obs, (k_act, k_rand), ts.env_steps, ts.noise)
         nxt = v_step(ts.env_state, action)
         m = nxt.metrics
-        terminal = env_lib.InsertionEnv.terminal(nxt)  # elementwise: a batch's state works as one
+        terminal = (nxt.done > 0) & (nxt.info["truncation"] == 0)  # the env's own end: not the time limit
         priv = jax.vmap(base.privileged)(ts.env_state.pipeline_state) if cfg.privileged_critic else None
         tr = Transition(obs=obs, action=action, reward=nxt.reward, discount=1.0 - terminal.astype(jnp.float32),
                         next_obs=nxt.obs, last=nxt.done, priv=priv)
