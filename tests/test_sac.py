@@ -73,7 +73,7 @@ def test_actor_and_alpha_losses_match_numpy(tiny):
     state, nets = tiny
     batch, key = _batch(jax.random.PRNGKey(3)), jax.random.PRNGKey(4)
     _, actor_loss, alpha_loss = sac.batch_losses(nets, TINY)
-    a_loss, _ = actor_loss(state.actor_params, state.critic_params, state.log_alpha, batch, key)
+    a_loss, _ = actor_loss(state.actor_params, state.critic_params, state.log_alpha, None, batch, key)
     al_loss, _ = alpha_loss(state.log_alpha, state.actor_params, batch, key)
     alpha, log_alpha, target_entropy = 0.7, math.log(0.7), -ACT
     exp_actor, exp_alpha = [], []
@@ -86,7 +86,7 @@ def test_actor_and_alpha_losses_match_numpy(tiny):
     np.testing.assert_allclose(float(a_loss), np.mean(exp_actor), rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(float(al_loss), np.mean(exp_alpha), rtol=1e-4, atol=1e-6)
     # Actor loss does not differentiate through alpha; alpha loss not through the actor.
-    g_alpha = jax.grad(lambda la: actor_loss(state.actor_params, state.critic_params, la, batch, key)[0])(state.log_alpha)
+    g_alpha = jax.grad(lambda la: actor_loss(state.actor_params, state.critic_params, la, None, batch, key)[0])(state.log_alpha)
     g_actor = jax.grad(lambda ap: alpha_loss(state.log_alpha, ap, batch, key)[0])(state.actor_params)
     assert float(g_alpha) == 0.0
     assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.tree_util.tree_leaves(g_actor))
@@ -115,10 +115,22 @@ def test_losses_with_known_outputs():
     y = 1.0 + 0.5 * (4.0 - 2.0 * logp)
     c, _ = critic_loss(critic_p, target_p, actor_p, jnp.log(2.0), t, key)
     np.testing.assert_allclose(float(c), 0.5 * ((1 - y) ** 2 + (3 - y) ** 2), rtol=1e-5)
-    a, _ = actor_loss(actor_p, critic_p, jnp.log(2.0), t, key)
+    a, _ = actor_loss(actor_p, critic_p, jnp.log(2.0), None, t, key)
     np.testing.assert_allclose(float(a), 2.0 * logp - 1.0, rtol=1e-5)
     al, _ = alpha_loss(jnp.log(2.0), actor_p, t, key)
     np.testing.assert_allclose(float(al), -math.log(2.0) * (logp - 1.0), rtol=1e-5)
+    # The mean regulariser pulls the mean (0.3) toward 0, or toward an anchor actor's mean (-0.2),
+    # with no gradient into the anchor.
+    _, reg_loss, _ = sac.make_losses(nets, dataclasses.replace(cfg, actor_mean_reg=4.0))
+    anchor_p = zero(state.actor_params)
+    anchor_p["params"]["Dense_1"]["bias"] = jnp.array([-0.2, 5.0])
+    a0, _ = reg_loss(actor_p, critic_p, jnp.log(2.0), None, t, key)
+    np.testing.assert_allclose(float(a0), 2.0 * logp - 1.0 + 4.0 * 0.5 * 0.3**2, rtol=1e-5)
+    a1, m1 = reg_loss(actor_p, critic_p, jnp.log(2.0), anchor_p, t, key)
+    np.testing.assert_allclose(float(a1), 2.0 * logp - 1.0 + 4.0 * 0.5 * 0.5**2, rtol=1e-5)
+    np.testing.assert_allclose(float(m1["actor_mean_sq"]), 0.5 * 0.5**2, rtol=1e-5)
+    g = jax.grad(lambda ap: reg_loss(actor_p, critic_p, jnp.log(2.0), ap, t, key)[0])(anchor_p)
+    assert all(float(jnp.abs(x).max()) == 0.0 for x in jax.tree_util.tree_leaves(g))
 
 
 def test_target_entropy_and_alpha_sign():
@@ -130,7 +142,7 @@ def test_target_entropy_and_alpha_sign():
     nets = sac.make_networks(ACT, cfg)
     _, _, alpha_loss = sac.batch_losses(nets, cfg)
     # The fresh policy (log_std ~ 0) has entropy well above -ACT ...
-    _, metrics = sac.batch_losses(nets, cfg)[1](state.actor_params, state.critic_params, state.log_alpha, batch, jax.random.PRNGKey(2))
+    _, metrics = sac.batch_losses(nets, cfg)[1](state.actor_params, state.critic_params, state.log_alpha, None, batch, jax.random.PRNGKey(2))
     assert float(metrics["entropy"]) > -ACT + 1.0
     # ... so d J / d log_alpha = -(log pi + target) > 0 and one step lowers alpha.
     g = jax.grad(lambda la: alpha_loss(la, state.actor_params, batch, jax.random.PRNGKey(2))[0])(state.log_alpha)
@@ -261,8 +273,8 @@ def test_actor_mean_regulariser_adds_half_the_squared_mean(tiny):
     reg = dataclasses.replace(TINY, actor_mean_reg=2.5)
     _, plain, _ = sac.batch_losses(nets, TINY)
     _, regd, _ = sac.batch_losses(nets, reg)
-    l0, m0 = plain(state.actor_params, state.critic_params, state.log_alpha, batch, key)
-    l1, m1 = regd(state.actor_params, state.critic_params, state.log_alpha, batch, key)
+    l0, m0 = plain(state.actor_params, state.critic_params, state.log_alpha, None, batch, key)
+    l1, m1 = regd(state.actor_params, state.critic_params, state.log_alpha, None, batch, key)
     mean, _ = jax.vmap(lambda o: nets.actor.apply(state.actor_params, o))(batch.obs)
     expected = float(jnp.mean(0.5 * jnp.sum(mean**2, axis=-1)))
     assert expected > 0
@@ -277,7 +289,7 @@ def test_actor_smoothness_adds_the_caps_spatial_term(tiny):
     batch, key = _batch(jax.random.PRNGKey(3)), jax.random.PRNGKey(4)
     cfg = dataclasses.replace(TINY, actor_smoothness=3.0, actor_smoothness_std=0.2)
     _, smooth_loss, _ = sac.batch_losses(nets, cfg)
-    got, _ = smooth_loss(state.actor_params, state.critic_params, state.log_alpha, batch, key)
+    got, _ = smooth_loss(state.actor_params, state.critic_params, state.log_alpha, None, batch, key)
     alpha = float(jnp.exp(state.log_alpha))
     expected, terms = [], []
     for i, k in enumerate(jax.random.split(key, B)):

@@ -235,6 +235,15 @@ def test_sac_starts_from_another_task_policy(tmp_path):
         one = jax.tree.map(lambda v, seed=seed: None if v is None else v[seed], ts)
         np.testing.assert_allclose(train.policy_of(cfg, one).act(x), b.policy.act(x), atol=1e-5)
         assert float(one.obs_stats.count) == cfg.init_obs_weight
+    assert ts.sac.anchor_params is None  # the mean regulariser pulls toward 0 by default
+    # anchor_to_start: it pulls toward the start policy's actor instead (a held copy).
+    anchored = dataclasses.replace(cfg, anchor_to_start=True)
+    ts2 = ts.replace(sac=fresh.replace(anchor_params=fresh.actor_params))
+    ts2 = train.start_from(anchored, ts2, b.policy)
+    for a, x in zip(jax.tree.leaves(ts2.sac.anchor_params), jax.tree.leaves(ts2.sac.actor_params)):
+        np.testing.assert_array_equal(a, x)
+    with pytest.raises(ValueError, match="anchor_to_start needs the mean regulariser"):
+        dataclasses.replace(cfg, anchor_to_start=True, sac=dataclasses.replace(cfg.sac, actor_mean_reg=0.0))
     small = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, hidden=(32, 32)))
     with pytest.raises(runs.RunError, match=r"actor hidden layers \(256, 256\) \(this run: \(32, 32\)\)"):
         runs.start(small, tmp_path / "bad", log=lambda s: None, init_policy=b.policy)
@@ -245,11 +254,22 @@ def test_sac_starts_from_another_task_policy(tmp_path):
 
 @pytest.mark.slow
 def test_a_run_of_the_hdmi_task_starts_from_the_l_policy(tmp_path):
-    """End to end through the CLI: a tiny HDMI run from the shipped L bundle trains and exports."""
+    """End to end through the CLI: a tiny HDMI run from the shipped L bundle, its mean
+    regulariser anchored at the L actor (``anchor_to_start``), trains and exports; the anchor
+    is the start actor, unchanged by training."""
     from hybrid_assembly import cli
     from hybrid_assembly.learning import train
 
     shipped = train.paths.ASSETS_DIR / "bundles" / "hgcil_sac_p14"
     rc = cli.main(["train", "--task", "hdmi", "--preset", "tiny", "--out", str(tmp_path / "run"), "--set",
-                   f"init_policy={shipped}", "sac.hidden=[256,256]", "total_steps=16"])
+                   f"init_policy={shipped}", "sac.hidden=[256,256]", "total_steps=16", "anchor_to_start=true"])
     assert rc == 0 and (tmp_path / "run" / "bundle" / "bundle.json").exists()
+    from hybrid_assembly.deployment import bundle
+    from hybrid_assembly.learning import checkpoints
+
+    _, arrays = checkpoints.load_checkpoint_arrays(tmp_path / "run", prefix="sac.anchor_params")
+    start = bundle.load(shipped).policy.actor_params
+    names = checkpoints.leaf_names(start)
+    assert len(arrays) == len(names) > 0
+    for n, x in zip(names, jax.tree.leaves(start)):
+        np.testing.assert_allclose(arrays[f"sac.anchor_params.{n}"][0], x, rtol=0, atol=0)

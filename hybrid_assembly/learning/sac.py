@@ -226,8 +226,9 @@ def make_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Cal
 
       * ``critic_loss(critic_params, target_critic_params, actor_params, log_alpha, t, key)``
         (eq. 3/5/8; ``key`` samples ``a' ~ pi(.|s')``),
-      * ``actor_loss(actor_params, critic_params, log_alpha, t, key)`` (eq. 7/9; ``key``
-        samples ``a~ ~ pi(.|s)``),
+      * ``actor_loss(actor_params, critic_params, log_alpha, anchor_params, t, key)`` (eq. 7/9;
+        ``key`` samples ``a~ ~ pi(.|s)``; ``anchor_params``: the actor whose mean
+        :attr:`SACConfig.actor_mean_reg` pulls toward, None for the mean 0),
       * ``alpha_loss(log_alpha, actor_params, t, key)`` (eq. 18; ``key`` samples ``a~``).
     """
     actor, critic = networks
@@ -249,14 +250,15 @@ def make_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Cal
         loss = 0.5 * jnp.sum((q - target) ** 2)
         return loss, {"critic_loss": loss, "q1": q[0], "q2": q[1], "q_target": target}
 
-    def actor_loss(actor_params, critic_params, log_alpha, t: Transition, key):
+    def actor_loss(actor_params, critic_params, log_alpha, anchor_params, t: Transition, key):
         alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
         if config.actor_smoothness > 0:
             key, k_smooth = jax.random.split(key)
         mean, log_std = actor.apply(actor_params, t.obs)
         action, log_prob = sample_action(mean, log_std, key)
         q = jnp.min(critic.apply(critic_params, seen(t.obs, t), action))
-        mean_sq = 0.5 * jnp.sum(mean**2)
+        ref = 0.0 if anchor_params is None else jax.lax.stop_gradient(actor.apply(anchor_params, t.obs)[0])
+        mean_sq = 0.5 * jnp.sum((mean - ref) ** 2)
         loss = alpha * log_prob - q + config.actor_mean_reg * mean_sq
         if config.actor_smoothness > 0:
             loss = loss + config.actor_smoothness * smoothness(actor_params, t.obs, k_smooth, mean)
@@ -303,7 +305,7 @@ def batched(loss_fn: Callable, num_params: int) -> Callable:
 def batch_losses(networks: SACNetworks, config: SACConfig) -> tuple[Callable, Callable, Callable]:
     """The losses of :func:`make_losses`, vmapped and averaged over a batch (see :func:`batched`)."""
     critic_loss, actor_loss, alpha_loss = make_losses(networks, config)
-    return batched(critic_loss, 4), batched(actor_loss, 3), batched(alpha_loss, 2)
+    return batched(critic_loss, 4), batched(actor_loss, 4), batched(alpha_loss, 2)
 
 
 # ----------------------------------------------------------------------------- state
@@ -333,6 +335,10 @@ class SACState:
     """Hyperparameters (static)."""
     action_size: int = struct.field(pytree_node=False)
     """Action dimension (static)."""
+    anchor_params: Any = None
+    """The actor whose pre-squash mean :attr:`SACConfig.actor_mean_reg` pulls the actor's
+    toward (held fixed; :func:`with_actor` with ``anchor=True``: the policy a run starts from);
+    None: toward 0, the controller's base gains."""
 
 
 def _optimizers(config: SACConfig):
@@ -380,11 +386,14 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SA
     )
 
 
-def with_actor(state: SACState, actor_params: Any) -> SACState:
+def with_actor(state: SACState, actor_params: Any, anchor: bool = False) -> SACState:
     """``state`` with the actor's parameters replaced by ``actor_params`` (cast to its dtypes)
-    and a fresh Adam state for them: a learner that starts from another policy's actor."""
+    and a fresh Adam state for them: a learner that starts from another policy's actor.
+    ``anchor``: the mean regulariser pulls toward this actor's mean from now on
+    (:attr:`SACState.anchor_params`) instead of toward 0."""
     params = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), state.actor_params, actor_params)
-    return state.replace(actor_params=params, actor_opt_state=_optimizers(state.config)[0].init(params))
+    state = state.replace(actor_params=params, actor_opt_state=_optimizers(state.config)[0].init(params))
+    return state.replace(anchor_params=jax.tree.map(jnp.copy, params)) if anchor else state
 
 
 def polyak(online: Any, target: Any, tau: float) -> Any:
@@ -428,7 +437,7 @@ def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState
     log_alpha = optax.apply_updates(state.log_alpha, al_updates)
 
     (_, a_metrics), a_grads = jax.value_and_grad(actor_loss, has_aux=True)(
-        state.actor_params, critic_params, state.log_alpha, batch, k_actor
+        state.actor_params, critic_params, state.log_alpha, state.anchor_params, batch, k_actor
     )
     a_updates, actor_opt_state = actor_opt.update(a_grads, state.actor_opt_state, state.actor_params)
     actor_params = optax.apply_updates(state.actor_params, a_updates)

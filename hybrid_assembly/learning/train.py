@@ -89,6 +89,12 @@ class TrainConfig:
     ``hybrid-assembly train --set init_policy=assets/bundles/hgcil_sac_p14``. Its sizes must fit
     (every task has the same observation and action layout); another task's policy is
     accepted only here, as an initialisation. The critics start fresh."""
+    anchor_to_start: bool = False
+    """The mean regulariser (``sac.actor_mean_reg``) pulls the actor's pre-squash mean toward
+    the start policy's (:attr:`init_policy`'s actor, held fixed; without one the fresh actor,
+    whose mean is ~0 at ``actor_init_scale=0.01``) instead of toward 0, the base gains. For a
+    run started from another task's policy, whose actions are far from 0: the regulariser then
+    holds the learner near what it started from, not near the base gains."""
     init_obs_weight: float = dataclasses.field(default=10_000.0, metadata=_LOOP)
     """How many observations the initial policy's normaliser counts for in the running
     statistics (so the new task's observations move it gradually)."""
@@ -176,6 +182,8 @@ class TrainConfig:
                 raise ValueError(f"{f} must be >= 1, got {getattr(self, f)}")
         if self.learning_starts < 0:
             raise ValueError("learning_starts must be >= 0")
+        if self.anchor_to_start and self.sac.actor_mean_reg <= 0:
+            raise ValueError("anchor_to_start needs the mean regulariser on (sac.actor_mean_reg > 0)")
         if not 0.0 <= self.exploration_corr < 1.0:
             raise ValueError(f"exploration_corr must be in [0, 1), got {self.exploration_corr}")
         if not 0 <= self.deterministic_envs <= self.num_envs:
@@ -306,7 +314,8 @@ def start_from(cfg: TrainConfig, ts: TrainState, init: Policy) -> TrainState:
     stats = RunningStats(count=per_seed(w), mean=per_seed(init.norm.mean),
                          m2=per_seed(jnp.square(init.norm.std) * (w - 1.0)))
     actor = jax.tree.map(lambda a, b: per_seed(b).astype(a.dtype), ts.sac.actor_params, init.actor_params)
-    return ts.replace(sac=ts.sac.replace(actor_params=actor), obs_stats=stats)
+    anchor = None if ts.sac.anchor_params is None else jax.tree.map(jnp.copy, actor)  # anchor_to_start
+    return ts.replace(sac=ts.sac.replace(actor_params=actor, anchor_params=anchor), obs_stats=stats)
 
 
 def policy_of(cfg: TrainConfig, ts: TrainState) -> Policy:
@@ -398,8 +407,11 @@ def make_trainer(cfg: TrainConfig, genv: guidance.GuidedEnv, num_devices: int | 
         example = Transition(jnp.zeros(obs_size), jnp.zeros(act_size), jnp.zeros(()), jnp.zeros(()), jnp.zeros(obs_size),
                              last=jnp.zeros(()), priv=jnp.zeros(priv_size) if cfg.privileged_critic else None)
         env_state = v_reset(jax.random.split(k_env, n))
+        sac_state = sac.init(k_sac, obs_size, act_size, scfg, priv_size if cfg.privileged_critic else 0)
+        if cfg.anchor_to_start:
+            sac_state = sac_state.replace(anchor_params=jax.tree.map(jnp.copy, sac_state.actor_params))
         return TrainState(
-            sac=sac.init(k_sac, obs_size, act_size, scfg, priv_size if cfg.privileged_critic else 0),
+            sac=sac_state,
             buffer=replay.init(cfg.replay_slots, example),
             obs_stats=RunningStats.create(obs_size).update(env_state.obs),
             env_state=env_state,
