@@ -59,6 +59,15 @@ offset cannot push the part into the walls). A selection per axis needs an actio
 six (P-14, P-24); on the others the row is skipped."""
 
 
+PER_AXIS_ACTIONS: dict[str, tuple] = {
+    "position but z 0.5, K_p^f x5 (s 1 1 0.5 1 1 1)": ((1.0, 1.0, 0.5, 1.0, 1.0, 1.0), 0.0, 1.0),
+    "position but z 0.5 (s 1 1 0.5 1 1 1)": ((1.0, 1.0, 0.5, 1.0, 1.0, 1.0), 0.0, 0.0),
+}
+"""Constant actions with a selection per axis (``--per-axis``: P-14 and P-24 only): position
+across the insertion axis and in rotation, a force-position mix along z. Under HGCIL on HDMI's
+robust cells they seat far more than any single selection (docs/results.md)."""
+
+
 def constant_action(space: action_spaces.ActionSpace, s: float, pd: float, pi: float) -> jnp.ndarray:
     """The P-9/14/19/24 action with no extra twist and the given selection and gain exponents."""
     return action_spaces.nominal_action(space, s=s, pd=pd, pi=pi)
@@ -204,11 +213,17 @@ def plot(path: pathlib.Path, rows: list[dict]) -> None:
 
 
 def main(out: pathlib.Path, cfg: train.TrainConfig, frameworks, starts: int, skills: dict[str, str] | None = None,
-         log=print, oracle: bool = True) -> list[dict]:
+         log=print, oracle: bool = True, per_axis: bool = False) -> list[dict]:
     cells = "the nominal cell" if cfg.env.uncertainty.nominal else "a cell of the run's uncertainty each"
-    log(f"policy-free baselines: {len(ACTIONS)} constant actions x {list(frameworks)} x {starts} episodes "
+    actions = dict(ACTIONS)
+    if per_axis:
+        if action_spaces.get_action_space(cfg.env.action_space).n_s != 6:
+            raise ValueError(f"--per-axis needs an action space with a selection per axis (P-14, P-24), "
+                             f"not {cfg.env.action_space}")
+        actions.update(PER_AXIS_ACTIONS)
+    log(f"policy-free baselines: {len(actions)} constant actions x {list(frameworks)} x {starts} episodes "
         f"(seed {cfg.seed}; {cells}), collisions {'on' if cfg.env.scene.collisions else 'off'}")
-    rows = run(cfg, frameworks, starts=starts, skills=skills, log=log)
+    rows = run(cfg, frameworks, actions=actions, starts=starts, skills=skills, log=log)
     if oracle:
         rows += run_oracle(cfg, starts=starts, log=log)
     write(pathlib.Path(out), rows, cfg)

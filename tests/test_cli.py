@@ -39,6 +39,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
         (["deploy", "eval", "--bundle", str(blocker)], "is not a policy bundle"),
         (["sweep", str(missing)], "not found"),
         (["experiment", "baselines", "--starts", "0"], "--starts must be >= 1"),
+        (["experiment", "baselines", "--per-axis", "--out", str(tmp_path / "r"), "--set", "env.action_space=P-9"],
+         "--per-axis needs an action space with a selection per axis"),
         (["deploy", "run", "--episodes", "0"], "--episodes and --max-steps must be >= 1"),
         (["deploy", "run", "--episodes", "-2"], "--episodes and --max-steps must be >= 1"),
         (["deploy", "eval", "--episodes", "0"], "--episodes must be >= 1"),

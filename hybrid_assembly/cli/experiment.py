@@ -44,6 +44,8 @@ class ExperimentBaselines:
     """Trajectory frameworks to roll the constant actions out under."""
     oracle: bool = True
     """Also run the scripted path laid in the fixture's true frame (is the distribution feasible?)."""
+    per_axis: bool = False
+    """Also the constant actions with a selection per axis (position across, a mix along z; P-14, P-24)."""
     preset: Preset = "cpu"
     """Training preset whose env and skill settings are used."""
     task: Task = "l_insertion"
@@ -123,7 +125,7 @@ def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
     if a.starts < 1:
         raise ValueError(f"--starts must be >= 1, got {a.starts}")
     baselines.main(a.out, cfg, a.frameworks, a.starts, skills={"hgcil": str(a.skill)} if a.skill else None,
-                   oracle=a.oracle)
+                   oracle=a.oracle, per_axis=a.per_axis)
     return 0
 
 
