@@ -337,7 +337,7 @@ class SACState:
     """Action dimension (static)."""
     anchor_params: Any = None
     """The actor whose pre-squash mean :attr:`SACConfig.actor_mean_reg` pulls the actor's
-    toward (held fixed; :func:`with_actor` with ``anchor=True``: the policy a run starts from);
+    toward (held fixed; ``TrainConfig.anchor_to_start``: the policy a run starts from);
     None: toward 0, the controller's base gains."""
 
 
@@ -386,14 +386,11 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SA
     )
 
 
-def with_actor(state: SACState, actor_params: Any, anchor: bool = False) -> SACState:
+def with_actor(state: SACState, actor_params: Any) -> SACState:
     """``state`` with the actor's parameters replaced by ``actor_params`` (cast to its dtypes)
-    and a fresh Adam state for them: a learner that starts from another policy's actor.
-    ``anchor``: the mean regulariser pulls toward this actor's mean from now on
-    (:attr:`SACState.anchor_params`) instead of toward 0."""
+    and a fresh Adam state for them: a learner that starts from another policy's actor."""
     params = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), state.actor_params, actor_params)
-    state = state.replace(actor_params=params, actor_opt_state=_optimizers(state.config)[0].init(params))
-    return state.replace(anchor_params=jax.tree.map(jnp.copy, params)) if anchor else state
+    return state.replace(actor_params=params, actor_opt_state=_optimizers(state.config)[0].init(params))
 
 
 def polyak(online: Any, target: Any, tau: float) -> Any:
