@@ -321,3 +321,24 @@ def test_actor_delay_holds_actor_and_temperature_while_the_critic_learns():
     state, _ = sac.update(state, _batch(jax.random.PRNGKey(13)), jax.random.PRNGKey(23))
     assert not same(state.actor_params, start.actor_params)
     assert float(state.log_alpha) != float(start.log_alpha)
+
+
+def test_actor_init_action_starts_the_deterministic_action_at_that_constant():
+    """``actor_init_action`` sets the mean outputs' bias to ``atanh(a)`` (``a`` clipped to
+    ``+-INIT_ACTION_LIMIT``): with the output weights at 0 the deterministic action is that
+    constant at every observation, the log-std the configured one; bad inputs are refused."""
+    target = (1.0, -0.3)
+    cfg = dataclasses.replace(TINY, actor_init_scale=0.0, actor_init_log_std=-0.5, actor_init_action=target)
+    state = sac.init(jax.random.PRNGKey(0), OBS, ACT, cfg)
+    nets = sac.make_networks(ACT, cfg)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (7, OBS)) * 3.0
+    mean, log_std = jax.vmap(lambda o: nets.actor.apply(state.actor_params, o))(obs)
+    np.testing.assert_allclose(np.tanh(np.asarray(mean)), np.broadcast_to([sac.INIT_ACTION_LIMIT, -0.3], (7, 2)), atol=1e-6)
+    np.testing.assert_allclose(log_std, -0.5, atol=1e-6)
+    # Without it, the same init starts at action 0 (the base gains).
+    plain = sac.init(jax.random.PRNGKey(0), OBS, ACT, dataclasses.replace(cfg, actor_init_action=None))
+    np.testing.assert_allclose(nets.actor.apply(plain.actor_params, obs[0])[0], 0.0, atol=1e-7)
+    with pytest.raises(ValueError, match="actor_init_action has 3 entries; the action has 2"):
+        sac.init(jax.random.PRNGKey(0), OBS, ACT, dataclasses.replace(cfg, actor_init_action=(0.0, 0.0, 0.0)))
+    with pytest.raises(ValueError, match=r"must lie in \[-1, 1\]"):
+        dataclasses.replace(TINY, actor_init_action=(1.5, 0.0))

@@ -244,6 +244,9 @@ def test_sac_starts_from_another_task_policy(tmp_path):
         np.testing.assert_array_equal(a, x)
     with pytest.raises(ValueError, match="anchor_to_start needs the mean regulariser"):
         dataclasses.replace(cfg, anchor_to_start=True, sac=dataclasses.replace(cfg.sac, actor_mean_reg=0.0))
+    # A constant start action (sac.actor_init_action) is a second place the actor starts from.
+    with pytest.raises(ValueError, match="actor_init_action and init_policy both set"):
+        dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, actor_init_action=(0.0,) * act))
     small = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, hidden=(32, 32)))
     with pytest.raises(runs.RunError, match=r"actor hidden layers \(256, 256\) \(this run: \(32, 32\)\)"):
         runs.start(small, tmp_path / "bad", log=lambda s: None, init_policy=b.policy)

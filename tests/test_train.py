@@ -75,6 +75,22 @@ def test_config_round_trip_and_overrides():
     assert c.env.policy_dt == pytest.approx(c.skill.policy_dt)
 
 
+def test_a_constant_start_action_is_checked_against_the_task():
+    """``--set sac.actor_init_action=[...]`` (a JSON list) becomes the tuple the actor starts
+    at; one of the wrong size for the action space, or one the mean regulariser would pull back
+    to action 0 (no ``anchor_to_start``), is refused with the fix named."""
+    per_axis = [0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 0, 1, 1, 1]  # P-14: position across, a mix along z, K_p^f x5
+    cfg = train.make_config("cpu", {"sac.actor_init_action": per_axis, "anchor_to_start": True}, task="hdmi")
+    assert cfg.sac.actor_init_action == tuple(float(a) for a in per_axis)
+    assert configs.from_dict(train.TrainConfig, configs.to_dict(cfg)) == cfg
+    with pytest.raises(ValueError, match="sac.actor_init_action has 9 entries; P-14 actions have 14"):
+        train.make_config("cpu", {"sac.actor_init_action": [0.0] * 9, "anchor_to_start": True})
+    with pytest.raises(ValueError, match="set anchor_to_start=true"):
+        train.make_config("cpu", {"sac.actor_init_action": per_axis})
+    # Without the regulariser there is nothing to pull it back.
+    assert train.make_config("cpu", {"sac.actor_init_action": per_axis, "sac.actor_mean_reg": 0.0}).anchor_to_start is False
+
+
 def test_the_paper_preset_is_the_measured_gpu_recipe():
     """``--preset paper`` trains what the GPU sweep of the defaults runs (the recipe whose
     seeds docs/learning.md reports): the same envs, updates and replay, the paper's 100K env

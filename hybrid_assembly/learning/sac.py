@@ -52,6 +52,9 @@ LOG_STD_MIN = -5.0
 """Lower clip of the actor's log standard deviation."""
 LOG_STD_MAX = 2.0
 """Upper clip of the actor's log standard deviation."""
+INIT_ACTION_LIMIT = 0.95
+"""How close to the box's edges :attr:`SACConfig.actor_init_action` may start the mean action
+(``atanh(0.95) = 1.83``: a sample with std 1 before the tanh still varies)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,10 +82,18 @@ class SACConfig:
     reward_scale: float = 1.0
     """Multiplier on rewards in the soft Q target."""
     actor_init_scale: float = 1.0
-    """Multiplier on the actor's output layer at initialisation (its bias is zeroed). A small
+    """Multiplier on the actor's output layer's weights at initialisation (its bias is set:
+    :attr:`actor_init_action`, :attr:`actor_init_log_std`). A small
     value starts the policy's mean at action 0 everywhere, e.g. a controller's base gains."""
     actor_init_log_std: float = 0.0
     """Initial bias of the actor's log-std outputs (0: std 1 before the tanh)."""
+    actor_init_action: tuple[float, ...] | None = None
+    """The deterministic action the fresh actor starts at: its mean outputs' bias is
+    ``atanh(a)``, ``a`` clipped to ``+-INIT_ACTION_LIMIT`` (``tanh`` reaches the box's edges only
+    at infinity), so with a small :attr:`actor_init_scale` the policy starts as that constant
+    action everywhere, e.g. a per-axis selection that seats more than the base gains; the
+    learner is then a residual around it (with ``TrainConfig.anchor_to_start`` the mean
+    regulariser holds it there too). None: the bias is 0, action 0 (the base gains)."""
     critic_layer_norm: bool = False
     """LayerNorm in the critics' hidden layers: bounds how far Q extrapolates to actions the
     replay has not seen (Ball et al. 2023, RLPD; Nauman et al. 2024), the overestimation that
@@ -113,6 +124,8 @@ class SACConfig:
     """``sigma`` of :attr:`actor_smoothness`, in units of the observation normaliser's std."""
 
     def __post_init__(self):
+        if self.actor_init_action is not None and not all(-1.0 <= a <= 1.0 for a in self.actor_init_action):
+            raise ValueError(f"actor_init_action must lie in [-1, 1] (an action), got {self.actor_init_action}")
         if self.actor_smoothness < 0 or self.actor_smoothness_std <= 0:
             raise ValueError("actor_smoothness must be >= 0 and actor_smoothness_std > 0")
 
@@ -363,10 +376,16 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: SACConfig = SA
     k_actor, k_critic = jax.random.split(key)
     obs, act = jnp.zeros((obs_size,)), jnp.zeros((action_size,))
     actor_params = actor.init(k_actor, obs)
-    if config.actor_init_scale != 1.0 or config.actor_init_log_std != 0.0:
+    mean_bias = jnp.zeros(action_size)
+    if config.actor_init_action is not None:
+        if len(config.actor_init_action) != action_size:
+            raise ValueError(f"actor_init_action has {len(config.actor_init_action)} entries; the action has {action_size}")
+        a = jnp.clip(jnp.asarray(config.actor_init_action, jnp.float32), -INIT_ACTION_LIMIT, INIT_ACTION_LIMIT)
+        mean_bias = jnp.arctanh(a)
+    if config.actor_init_scale != 1.0 or config.actor_init_log_std != 0.0 or config.actor_init_action is not None:
         last = f"Dense_{len(tuple(config.hidden))}"
         layer = actor_params["params"][last]
-        bias = jnp.concatenate([jnp.zeros(action_size), jnp.full(action_size, config.actor_init_log_std)])
+        bias = jnp.concatenate([mean_bias, jnp.full(action_size, config.actor_init_log_std)])
         actor_params = {"params": {**actor_params["params"], last: {
             "kernel": layer["kernel"] * config.actor_init_scale, "bias": bias.astype(layer["bias"].dtype)}}}
     critic_params = critic.init(k_critic, jnp.zeros((obs_size + priv_size,)), act)

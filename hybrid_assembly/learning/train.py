@@ -42,6 +42,7 @@ from hybrid_assembly.imitation import demos_io, guidance, skill
 from hybrid_assembly.learning import replay, sac
 from hybrid_assembly.learning.policy import Policy, RunningStats
 from hybrid_assembly.learning.replay import Transition
+from hybrid_assembly.robot import action_spaces
 from hybrid_assembly.sim import rollout
 
 _LOOP = {"loop": True}
@@ -93,7 +94,8 @@ class TrainConfig:
     """The mean regulariser (``sac.actor_mean_reg``) pulls the actor's pre-squash mean toward
     the start policy's (:attr:`init_policy`'s actor, held fixed; without one the fresh actor,
     whose mean is ~0 at ``actor_init_scale=0.01``) instead of toward 0, the base gains. For a
-    run started from another task's policy, whose actions are far from 0: the regulariser then
+    run started from another task's policy, whose actions are far from 0, or from a constant
+    action (``sac.actor_init_action``, which needs this or no regulariser): the regulariser then
     holds the learner near what it started from, not near the base gains."""
     init_obs_weight: float = dataclasses.field(default=10_000.0, metadata=_LOOP)
     """How many observations the initial policy's normaliser counts for in the running
@@ -184,6 +186,17 @@ class TrainConfig:
             raise ValueError("learning_starts must be >= 0")
         if self.anchor_to_start and self.sac.actor_mean_reg <= 0:
             raise ValueError("anchor_to_start needs the mean regulariser on (sac.actor_mean_reg > 0)")
+        if self.sac.actor_init_action is not None and self.init_policy is not None:
+            raise ValueError("sac.actor_init_action and init_policy both set where the actor starts: choose one")
+        if self.sac.actor_init_action is not None:
+            size = action_spaces.get_action_space(self.env.action_space).size
+            if len(self.sac.actor_init_action) != size:
+                raise ValueError(f"sac.actor_init_action has {len(self.sac.actor_init_action)} entries; "
+                                 f"{self.env.action_space} actions have {size}")
+            if self.sac.actor_mean_reg > 0 and not self.anchor_to_start:
+                raise ValueError("sac.actor_init_action starts the actor away from action 0, but the mean regulariser "
+                                 "(sac.actor_mean_reg > 0) pulls it back to 0: set anchor_to_start=true (hold it at "
+                                 "the start action) or sac.actor_mean_reg=0")
         if not 0.0 <= self.exploration_corr < 1.0:
             raise ValueError(f"exploration_corr must be in [0, 1), got {self.exploration_corr}")
         if not 0 <= self.deterministic_envs <= self.num_envs:
