@@ -6,8 +6,10 @@
 set -euo pipefail
 DEST="${1:-.whl}"
 mkdir -p "$DEST"
+# Not mujoco-studio / mujoco-studio-wasm (11 MB, the interactive viewer, which nothing here
+# imports): with them the carried tree passes the device tool's 64 MiB.
 PKGS=(
-  mujoco==4.0.1 mujoco-core==4.0.1 mujoco-studio==4.0.1 mujoco-studio-wasm==4.0.1
+  mujoco==4.0.1 mujoco-core==4.0.1
   mujoco-mjx==3.17.0 trimesh glfw pyopengl websockets
   brax==0.14.2 ml-collections jaxopt tensorboardX
   tyro docstring-parser typeguard shtab pillow flatbuffers
