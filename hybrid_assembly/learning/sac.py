@@ -52,9 +52,12 @@ LOG_STD_MIN = -5.0
 """Lower clip of the actor's log standard deviation."""
 LOG_STD_MAX = 2.0
 """Upper clip of the actor's log standard deviation."""
-INIT_ACTION_LIMIT = 0.95
+INIT_ACTION_LIMIT = 0.999
 """How close to the box's edges :attr:`SACConfig.actor_init_action` may start the mean action
-(``atanh(0.95) = 1.83``: a sample with std 1 before the tanh still varies)."""
+(``atanh(0.999) = 3.8``). Close, because an edge can matter: HDMI's per-axis constant holds
+pure position (``s = 1``) across the port, and at 0.95 (``s = 0.975``) the 2.5 % force share
+integrates the F/T offset into a lateral drift: seed 0's start seated 0.23 of its 64 held-out
+episodes against 0.56 at the edge."""
 
 
 @dataclasses.dataclass(frozen=True)
