@@ -46,6 +46,16 @@ class ExperimentBaselines:
     """Also run the scripted path laid in the fixture's true frame (is the distribution feasible?)."""
     per_axis: bool = False
     """Also the constant actions with a selection per axis (position across, a mix along z; P-14, P-24)."""
+    blind: bool = False
+    """Also run the scripted path laid in the fixture's believed frame (what the belief error costs the ideal path)."""
+    force_twist: tuple[float, ...] = ()
+    """Gains [a_p per N] of a memoryless force-feedback rule: a twist across the insertion axis against the measured force, below --twist-below. One more row per gain under every framework and scripted path."""
+    actions: tuple[str, ...] = ()
+    """Only these constant actions (names as in the table; default: all). Each row costs a rollout of every episode."""
+    twist_below: float | None = 7.0
+    """Height above the goal [mm] under which the force twist acts (None: always)."""
+    twist_on: str | None = None
+    """The constant action the force twist acts on (default: the per-axis constant on P-14/P-24, else the base gains)."""
     preset: Preset = "cpu"
     """Training preset whose env and skill settings are used."""
     task: Task = "l_insertion"
@@ -124,8 +134,15 @@ def cmd_experiment_baselines(a: ExperimentBaselines) -> int:
     cfg = train.make_config(a.preset, {"seed": a.seed, **assignments(a.set)}, task=a.task, uncertainty=a.uncertainty)
     if a.starts < 1:
         raise ValueError(f"--starts must be >= 1, got {a.starts}")
+    if a.twist_on is not None and not a.force_twist:
+        raise ValueError("--twist-on names the action a force twist acts on: give the gains with --force-twist")
+    if a.twist_below is not None and not a.twist_below > 0:
+        raise ValueError(f"--twist-below must be > 0 mm (or None: always), got {a.twist_below}")
+    twists = tuple(baselines.ForceTwist(g, None if a.twist_below is None else a.twist_below * 1e-3)
+                   for g in a.force_twist)
     baselines.main(a.out, cfg, a.frameworks, a.starts, skills={"hgcil": str(a.skill)} if a.skill else None,
-                   oracle=a.oracle, per_axis=a.per_axis)
+                   oracle=a.oracle, per_axis=a.per_axis, blind=a.blind, twists=twists, twist_on=a.twist_on,
+                   only=a.actions)
     return 0
 
 
