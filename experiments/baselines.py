@@ -348,6 +348,11 @@ def main(out: pathlib.Path, cfg: train.TrainConfig, frameworks, starts: int, ski
         if twist_on not in actions:
             raise ValueError(f"--twist-on must name one of the table's actions {sorted(actions)}, got {twist_on!r}")
     scripted_actions = dict(ORACLE_ACTIONS)
+    if set(only) & set(PER_AXIS_ACTIONS) - set(actions):  # naming a per-axis action asks for it
+        if action_spaces.get_action_space(cfg.env.action_space).n_s != 6:
+            raise ValueError(f"--actions: the per-axis actions need an action space with a selection per axis "
+                             f"(P-14, P-24), not {cfg.env.action_space}")
+        actions.update({k: v for k, v in PER_AXIS_ACTIONS.items() if k in only})
     if only:
         unknown = sorted(set(only) - set(actions) - set(scripted_actions))
         if unknown:

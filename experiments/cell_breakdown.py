@@ -8,7 +8,7 @@ x, y, yaw; F/T offset per axis; clearance; friction; grasp offset and tilt; serv
 and reports, for each factor, the success rate in the low / middle / high third of its range
 (with 95 % Wilson intervals), so a factor that decides seating shows as a slope.
 
-    python -m hybrid_assembly.experiments.cell_breakdown --starts 128 [--skill DIR] [--action NAME]
+    python -m hybrid_assembly.experiments.cell_breakdown --starts 128 [--skill DIR] [--action NAME] [--task T --preset P]
     python -m hybrid_assembly.experiments.cell_breakdown --starts 128 --run RUN_DIR [--epoch N]   (a learner)
     python -m hybrid_assembly.experiments.cell_breakdown --starts 128 --lip-rule [zmin=1.2,fz=-3,...]
 
@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybrid_assembly import configs
+from hybrid_assembly import configs, envs
 from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.experiments import baselines
 from hybrid_assembly.learning import train
@@ -152,12 +152,13 @@ def run(cfg: train.TrainConfig, starts: int = 128, action: str = "neutral a = 0 
     {name: thirds}, "summary": ...}`` per policy (one for the action). A skill trained here is
     kept in ``out/skill`` (and reused from there)."""
     policy = None if not policies else policies[0]
-    if policy is None and action not in baselines.ACTIONS:
-        raise ValueError(f"unknown action {action!r}; choose one of {sorted(baselines.ACTIONS)}")
+    known = {**baselines.ACTIONS, **baselines.PER_AXIS_ACTIONS}
+    if policy is None and action not in known:
+        raise ValueError(f"unknown action {action!r}; choose one of {sorted(known)}")
     pol, ref = train.trajectory_level(cfg, out, log=log)
     genv = train.build_env(cfg, pol, ref)
     space = action_spaces.get_action_space(cfg.env.action_space)
-    a = a0 = baselines.constant_action(space, *baselines.ACTIONS[action]) if policy is None else None
+    a = a0 = baselines.constant_action(space, *known[action]) if policy is None else None
     if twist is not None and a is not None:  # a steady extra twist a_p (in [-1, 1] per axis) on top
         a = a.at[:6].set(jnp.asarray(twist, jnp.float32))
     keys = train.eval_keys(cfg.seed, starts)
@@ -250,7 +251,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--starts", type=int, default=128)
     p.add_argument("--skill", default=None, help="a trained skill folder (default: train one)")
-    p.add_argument("--action", default="neutral a = 0 (s 0.5, K_p^p 10)", choices=sorted(baselines.ACTIONS))
+    p.add_argument("--action", default="neutral a = 0 (s 0.5, K_p^p 10)",
+                   choices=sorted({**baselines.ACTIONS, **baselines.PER_AXIS_ACTIONS}),
+                   help="the constant action (the per-axis ones need P-14 or P-24)")
+    p.add_argument("--task", default="l_insertion", choices=sorted(envs.TASKS),
+                   help="task of the constant action's episodes (a --run brings its own)")
+    p.add_argument("--preset", default="cpu", choices=sorted(train.PRESETS),
+                   help="training preset whose env and skill settings are used (default cpu)")
     p.add_argument("--framework", default=None, choices=baselines.FRAMEWORKS)
     p.add_argument("--twist", default=None,
                    help="a steady extra twist on the constant action: six numbers in [-1, 1], comma-separated "
@@ -301,7 +308,7 @@ def main(argv=None) -> int:
         over = {"skill_path": a.skill} if a.skill else {}
         if a.framework:
             over["framework"] = a.framework
-        results = run(train.make_config("cpu", over, uncertainty="robust"), a.starts, a.action, out=a.out,
+        results = run(train.make_config(a.preset, over, task=a.task, uncertainty="robust"), a.starts, a.action, out=a.out,
                       twist=twist, twist_from=a.twist_from, rule=rule)
     tables = "\n\n".join(format_table(r) for r in results)
     print(tables)

@@ -77,3 +77,13 @@ def test_lip_rule_pushes_only_a_part_held_on_the_lip():
         cb.LipRule.parse("zmin=high")
     with pytest.raises(ValueError, match=r"\[-1, 1\]"):
         cb.LipRule(push=2.0)
+
+
+def test_a_constant_action_must_be_one_of_the_baselines():
+    import pytest
+
+    from hybrid_assembly.learning import train
+
+    cfg = train.make_config("tiny", {}, task="hdmi", uncertainty="robust")
+    with pytest.raises(ValueError, match="unknown action 'bogus'.*position but z 0.5"):
+        cb.run(cfg, 3, action="bogus")
