@@ -311,7 +311,7 @@ def plot(path: pathlib.Path, rows: list[dict]) -> None:
     ax.set_ylim(0, 1.05)
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
-    ax.set_title("policy-free baselines: one constant action per episode (or a force-feedback rule on it)")
+    ax.set_title("policy-free baselines: constant actions and feedback rules, no learning")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
