@@ -59,3 +59,20 @@ def test_rows_add_one_twisted_row_per_gain_in_one_program():
         bl._rows(bl.ACTIONS, twists, "no such action")
     assert bl.default_twist_on("P-14") == bl.PER_AXIS_TWIST_ON and bl.default_twist_on("P-9") == bl.NEUTRAL
     assert bl.NEUTRAL in bl.ACTIONS and bl.PER_AXIS_TWIST_ON in bl.ORACLE_ACTIONS
+
+
+def test_the_target_probe_follows_a_sub_goal_at_its_speed_and_never_past_the_goal():
+    from hybrid_assembly.experiments import target_probe as tp
+
+    p = jnp.asarray([-0.020, 0.0, 0.030, 0.0, 0.05, 0.0])  # 20 mm left of and 30 mm above the goal
+    target = p
+    # A sub-goal 10 mm below the floor and 2 mm past the goal across (HGCIL's extrapolation).
+    sub = jnp.asarray([0.002, 0.0, -0.010, 0.0, 0.0, 0.0])
+    step = jnp.asarray([0.0005] * 3 + [0.005] * 3)  # 10 mm/s and 0.1 rad/s at 20 Hz
+    np.testing.assert_allclose(tp.follow(target, sub, p, step, False), p + jnp.asarray([5e-4, 0, -5e-4, 0, -5e-3, 0]),
+                               atol=1e-9)
+    np.testing.assert_allclose(tp.follow(target, sub, p, jnp.inf, False), sub, atol=1e-9)  # speed 0: HGCIL's jump
+    np.testing.assert_allclose(tp.follow(target, sub, p, jnp.inf, True), [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], atol=1e-12)
+    # Clipped to the box between the pose and the goal: a sub-goal on the way stays as it is.
+    on_way = jnp.asarray([-0.010, 0.0, 0.020, 0.0, 0.02, 0.0])
+    np.testing.assert_allclose(tp.follow(target, on_way, p, jnp.inf, True), on_way, atol=1e-9)
