@@ -343,8 +343,11 @@ def main(out: pathlib.Path, cfg: train.TrainConfig, frameworks, starts: int, ski
         actions.update(PER_AXIS_ACTIONS)
     if twists:
         twist_on = twist_on or default_twist_on(cfg.env.action_space)
-        if twist_on == PER_AXIS_TWIST_ON and not per_axis:
-            actions[PER_AXIS_TWIST_ON] = PER_AXIS_ACTIONS[PER_AXIS_TWIST_ON]
+        if twist_on in PER_AXIS_ACTIONS and twist_on not in actions:
+            if action_spaces.get_action_space(cfg.env.action_space).n_s != 6:
+                raise ValueError(f"--twist-on {twist_on!r} needs an action space with a selection per axis "
+                                 f"(P-14, P-24), not {cfg.env.action_space}")
+            actions[twist_on] = PER_AXIS_ACTIONS[twist_on]
         if twist_on not in actions:
             raise ValueError(f"--twist-on must name one of the table's actions {sorted(actions)}, got {twist_on!r}")
     scripted_actions = dict(ORACLE_ACTIONS)

@@ -47,6 +47,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
         (["experiment", "baselines", "--force-twist", "0.02", "--twist-below", "0"], "--twist-below must be > 0 mm"),
         (["experiment", "baselines", "--twist-on", "neutral a = 0 (s 0.5, K_p^p 10)"], "give the gains with --force-twist"),
         (["experiment", "baselines", "--force-twist", "-1"], "gain must be >= 0"),
+        (["experiment", "baselines", "--force-twist", "0.02", "--twist-on", "position but z 0.5 (s 1 1 0.5 1 1 1)",
+          "--out", str(tmp_path / "r"), "--set", "env.action_space=P-9"], "needs an action space with a selection per axis"),
         (["experiment", "baselines", "--force-twist", "0.02", "--twist-on", "bogus", "--out", str(tmp_path / "r")],
          "--twist-on must name one of the table's actions"),
         (["deploy", "run", "--episodes", "0"], "--episodes and --max-steps must be >= 1"),
