@@ -68,6 +68,10 @@ PER_AXIS_ACTIONS: dict[str, tuple] = {
 across the insertion axis and in rotation, a force-position mix along z. Under HGCIL on HDMI's
 robust cells they seat far more than any single selection (docs/results.md)."""
 
+CONSTANTS: dict[str, tuple] = {**ACTIONS, **PER_AXIS_ACTIONS}
+"""Every named constant action (the single-selection ones and the per-axis ones), for tools that
+take one by name (``cell_breakdown``, ``target_probe``)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class ForceTwist:

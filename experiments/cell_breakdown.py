@@ -152,7 +152,7 @@ def run(cfg: train.TrainConfig, starts: int = 128, action: str = "neutral a = 0 
     {name: thirds}, "summary": ...}`` per policy (one for the action). A skill trained here is
     kept in ``out/skill`` (and reused from there)."""
     policy = None if not policies else policies[0]
-    known = {**baselines.ACTIONS, **baselines.PER_AXIS_ACTIONS}
+    known = baselines.CONSTANTS
     if policy is None and action not in known:
         raise ValueError(f"unknown action {action!r}; choose one of {sorted(known)}")
     pol, ref = train.trajectory_level(cfg, out, log=log)
@@ -252,7 +252,7 @@ def main(argv=None) -> int:
     p.add_argument("--starts", type=int, default=128)
     p.add_argument("--skill", default=None, help="a trained skill folder (default: train one)")
     p.add_argument("--action", default="neutral a = 0 (s 0.5, K_p^p 10)",
-                   choices=sorted({**baselines.ACTIONS, **baselines.PER_AXIS_ACTIONS}),
+                   choices=sorted(baselines.CONSTANTS),
                    help="the constant action (the per-axis ones need P-14 or P-24)")
     p.add_argument("--task", default="l_insertion", choices=sorted(envs.TASKS),
                    help="task of the constant action's episodes (a --run brings its own)")

@@ -55,7 +55,7 @@ def follow(target: jax.Array, subgoal: jax.Array, p: jax.Array, max_step: jax.Ar
 
 def run(cfg: train.TrainConfig, starts: int, action: str, speeds, twists, clip: bool, log=print) -> list[dict]:
     """One row per (speed [m/s], twist gain): success with its interval, trips, time, peak force."""
-    known = {**baselines.ACTIONS, **baselines.PER_AXIS_ACTIONS}
+    known = baselines.CONSTANTS
     if action not in known:
         raise ValueError(f"unknown action {action!r}; choose one of {sorted(known)}")
     if cfg.framework != "hgcil":
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--skill", default=None, help="a trained HGCIL skill folder (default: train one)")
     p.add_argument("--action", default=baselines.PER_AXIS_TWIST_ON,
-                   choices=sorted({**baselines.ACTIONS, **baselines.PER_AXIS_ACTIONS}))
+                   choices=sorted(baselines.CONSTANTS))
     p.add_argument("--speeds", type=float, nargs="+", default=[0.0, 10.0],
                    help="target speeds toward the sub-goal [mm/s]; 0: the target jumps to it, as HGCIL's does")
     p.add_argument("--twist", type=float, nargs="+", default=[0.0], help="ForceTwist gains [a_p per N] (0: none)")
