@@ -147,6 +147,19 @@ def test_guided_env_targets(full_run):
     np.testing.assert_allclose(guidance.next_target("recorded", None, jnp.asarray(ref), 50, 1.0, jnp.int32(9), p1, cur), ref[-1])
     np.testing.assert_allclose(nt("gcbc", pol, lead=7.0), p1 + 7.0 * (pol(p1, jnp.zeros(6)) - p1), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(nt("hgcil", pol), cur)  # step 1 of n = 50: held
+    # subgoal_clip: per axis inside the box between the pose and the goal, never past it, never behind the pose.
+    np.testing.assert_allclose(
+        guidance.clip_to_goal(jnp.asarray([3.0, -2.0, -1.0, 0.2, 0.1, 0.1]), jnp.asarray([2.0, -1.0, 3.0, 0.5, -0.5, 0.0]),
+                              jnp.zeros(6)), [2.0, -1.0, 0.0, 0.2, 0.0, 0.0])
+    np.testing.assert_allclose(guidance.clip_to_goal(jnp.full(6, 5.0), jnp.full(6, 1.0), jnp.full(6, 2.0)), np.full(6, 2.0))
+    clipped = lambda fw, cur_: guidance.next_target(fw, pol, None, 50, 1.0, jnp.int32(1), p1, cur_, clip=True)
+    np.testing.assert_allclose(clipped("hgcil", cur), guidance.clip_to_goal(cur, p1, jnp.zeros(6)))
+    np.testing.assert_allclose(clipped("hgcil", -p1), np.zeros(6), atol=1e-9)  # past the goal on every axis: the goal
+    np.testing.assert_allclose(clipped("hgcil", 2.0 * p1), p1, rtol=1e-6)  # behind the pose on every axis: the pose
+    np.testing.assert_array_equal(clipped("vanilla", cur), np.zeros(6))
+    gc = guidance.GuidedEnv(base, "hgcil", pol, subgoal_every=2, subgoal_clip=True)
+    assert gc.subgoal_clip and gc.around(base).subgoal_clip and not g.subgoal_clip
+    np.testing.assert_allclose(gc.target(s1), guidance.clip_to_goal(cur, p1, jnp.zeros(6)), atol=1e-7)
     assert guidance.GuidedEnv(base, "gcbc", dataclasses.replace(pol, config=dataclasses.replace(pol.config, method="gcbc"))).lead > 5
     with pytest.raises(ValueError, match="needs a trained hgcil"):
         guidance.GuidedEnv(base, "hgcil")
@@ -333,6 +346,14 @@ def test_export_bundle_acts_like_the_trained_actor(full_run, tmp_path, monkeypat
     out = bundle.export_run(run_dir / "full", tmp_path / "bundle", log=lambda s: None, epoch="last")
     b = bundle.load(out)
     assert b.framework == "hgcil" and b.subgoal_every == 50 and b.env_config == tiny_config().env
+    assert b.subgoal_clip is False and b.meta["subgoal_clip"] is False
+    # Bundles written before the clip existed read as unclipped; a clipped one says so.
+    for value, want in ((None, False), (True, True)):
+        d = shutil.copytree(out, tmp_path / f"clip_{value}")
+        meta = json.loads((d / "bundle.json").read_text())
+        meta.pop("subgoal_clip") if value is None else meta.update(subgoal_clip=value)
+        (d / "bundle.json").write_text(json.dumps(meta))
+        assert bundle.load(d).subgoal_clip is want
     assert b.meta["action_space"] == "P-14" and b.meta["policy_dt"] == pytest.approx(0.05)
     ts = res.state
     obs = jax.random.normal(jax.random.PRNGKey(0), (7, b.meta["obs_size"]))

@@ -88,6 +88,12 @@ class Bundle:
     def subgoal_every(self) -> int:
         return int(self.meta["subgoal_every"])
 
+    @property
+    def subgoal_clip(self) -> bool:
+        """Whether the trajectory level clips its target to the box between pose and goal
+        (``TrainConfig.subgoal_clip``; bundles written before it existed: False)."""
+        return bool(self.meta.get("subgoal_clip", False))
+
     def act(self, obs: jax.Array) -> jax.Array:
         """The deterministic SAC action ``tanh(mean)`` for raw observation(s)."""
         return self.policy.act(obs)
@@ -99,7 +105,7 @@ def _digest(b: bytes) -> str:
 
 def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, policy: Policy,
           skill_policy: SkillPolicy | None, reference: np.ndarray | None, provenance: dict, lead: float = 1.0,
-          model_sha256: str | None = None) -> pathlib.Path:
+          model_sha256: str | None = None, subgoal_clip: bool = False) -> pathlib.Path:
     """Write a bundle folder (see module doc) for one (unbatched) ``policy``; returns it."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -111,7 +117,8 @@ def write(out: pathlib.Path, *, env_config, framework: str, subgoal_every: int, 
         "format": FORMAT, "version": VERSION,
         "env": configs.to_dict(env_config), "action_space": env_config.action_space,
         "policy_dt": env_config.policy_dt, "control_dt": env_config.control_dt,
-        "framework": framework, "subgoal_every": int(subgoal_every), "lead": float(lead), "model_sha256": model_sha256,
+        "framework": framework, "subgoal_every": int(subgoal_every),
+        "subgoal_clip": bool(subgoal_clip), "lead": float(lead), "model_sha256": model_sha256,
         "actor_hidden": list(policy.hidden), "action_size": int(policy.action_size), "obs_size": policy.obs_size,
         "normalize_obs": bool(policy.normalize),
         "skill": None if skill_policy is None else dataclasses.asdict(skill_policy.config),
@@ -290,6 +297,7 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path | None = None, seed: int
     out = pathlib.Path(out) if out else run_dir / "bundle"
     write(out, env_config=cfg.env, framework=cfg.framework, subgoal_every=cfg.subgoal_every, policy=policy,
           skill_policy=pol, reference=reference, lead=lead, model_sha256=cell.model_digest(cfg.env.scene),
+          subgoal_clip=cfg.subgoal_clip,
           provenance={"run_dir": str(run_dir), "epoch": int(latest), "seed": seed,
                       "env_steps": env_steps, "train_command": run_meta.get("command", {}),
                       "train_config": configs.to_dict(cfg), "environment": run_meta.get("environment", {}),

@@ -166,11 +166,11 @@ def _programs(b: bundle_lib.Bundle) -> _Programs:
     env = env_lib.InsertionEnv(b.world_config)
     cfg, space = env.config, env.action_space
     lead = float(b.meta.get("lead", 1.0))
-    fw, pol, ref, n = b.framework, b.skill, b.reference, b.subgoal_every
+    fw, pol, ref, n, clip = b.framework, b.skill, b.reference, b.subgoal_every, b.subgoal_clip
 
     def observe_step(kin, raw, calib, target, last_action, step, wrench):
         meas = env.measure(kin, raw, calib)
-        target = guidance.next_target(fw, pol, ref, n, lead, step, meas.p, target)
+        target = guidance.next_target(fw, pol, ref, n, lead, step, meas.p, target, clip=clip)
         obs = env.observe(target, meas.p, wrench, meas.p_dot, step, last_action)
         return obs, target, meas
 
@@ -529,7 +529,7 @@ def make_mjx_evaluate(b: bundle_lib.Bundle, noise: bool = False):
         cfg = dataclasses.replace(cfg, ft_noise_std=(0.0, 0.0))
     base = envs.load(cfg.task, config=cfg)
     genv = guidance.GuidedEnv(base, b.framework, policy=b.skill, reference=None if b.reference is None else np.asarray(b.reference),
-                              subgoal_every=b.subgoal_every, lead=b.meta.get("lead"))
+                              subgoal_every=b.subgoal_every, lead=b.meta.get("lead"), subgoal_clip=b.subgoal_clip)
 
     v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
 

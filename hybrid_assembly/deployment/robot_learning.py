@@ -591,6 +591,7 @@ def start_bundle(cfg: RobotTrainConfig, out: pathlib.Path, log: Callable[[str], 
     bundle_lib.write(out / "start_bundle", env_config=tcfg.env, framework=tcfg.framework,
                      subgoal_every=tcfg.subgoal_every, policy=src.policy, skill_policy=pol, reference=reference,
                      lead=float(genv.lead), model_sha256=cell.model_digest(tcfg.env.scene),
+                     subgoal_clip=tcfg.subgoal_clip,
                      provenance={"init_policy": cfg.bundle, "init_policy_task": src.env_config.task,
                                  "train_config": {**configs.to_dict(tcfg), "sac": configs.to_dict(cfg.sac)},
                                  "note": "another task's actor and normaliser with this task's skill policy"})
@@ -916,6 +917,7 @@ def export(run_dir: pathlib.Path, out: pathlib.Path | None = None, epoch: int | 
     bundle_lib.write(out, env_config=start.env_config, framework=start.framework, subgoal_every=start.subgoal_every,
                      policy=policy, skill_policy=start.skill,
                      reference=None if start.reference is None else np.asarray(start.reference), provenance=prov,
-                     lead=float(start.meta.get("lead", 1.0)), model_sha256=start.meta.get("model_sha256"))
+                     lead=float(start.meta.get("lead", 1.0)), model_sha256=start.meta.get("model_sha256"),
+                     subgoal_clip=start.subgoal_clip)
     log(f"exported {run_dir} (training episode {ep}, {int(pmeta['env_steps'])} robot steps) to {out}")
     return out

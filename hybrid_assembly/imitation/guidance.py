@@ -19,6 +19,13 @@ vanilla        the goal ``p_h`` itself (vanilla RL: no trajectory learning)
 trainer train on exactly the same task, and the deployment wrapper runs the same functions.
 The phase counter is the env's own step counter (``pipeline_state.step``), which Brax's
 ``AutoResetWrapper`` restores with the rest of the state.
+
+``subgoal_clip`` (off by default, on for HDMI: ``TrainConfig.subgoal_clip``) clips every target,
+per axis, to the box between the measured pose and the goal: the target never lies past the
+goal and never behind the pose (:func:`clip_to_goal`). A departure from the paper, whose skill
+sets sub-goals unclipped: near the seat HGCIL's skill extrapolates past it (on HDMI up to 39 mm
+below the port's floor), and the position-controlled axes follow into the walls
+(``docs/tasks.md``, "HDMI: the problem questioned").
 """
 
 from __future__ import annotations
@@ -105,11 +112,12 @@ class GuidedEnv(brax_base.Wrapper):
       lead_pd: PD exponent whose controller lag the next-pose targets of gcbc/bc are led against
         (:func:`lead_factor`).
       lead: The lead factor itself (overrides ``lead_pd``; bundles store it).
+      subgoal_clip: Clip every target to the box between the pose and the goal (:func:`clip_to_goal`).
     """
 
     def __init__(self, env: env_lib.InsertionEnv, framework: str = "hgcil", policy: skill.SkillPolicy | None = None,
                  reference: np.ndarray | None = None, subgoal_every: int = 50, lead_pd: float = 1.0,
-                 lead: float | None = None):
+                 lead: float | None = None, subgoal_clip: bool = False):
         check_framework(framework)
         need = SKILL_METHOD.get(framework)
         if need is not None:
@@ -130,11 +138,12 @@ class GuidedEnv(brax_base.Wrapper):
         if lead is None:
             lead = float(lead_factor(env, 1.0, lead_pd)) if TABLE[framework].led else 1.0
         self._lead = float(lead)
+        self._clip = bool(subgoal_clip)
 
     def around(self, env: env_lib.InsertionEnv) -> GuidedEnv:
-        """The same trajectory level (framework, skill, reference, n, lead) around another env."""
+        """The same trajectory level (framework, skill, reference, n, lead, clip) around another env."""
         return GuidedEnv(env, self._framework, policy=self._policy, reference=self._reference, subgoal_every=self._n,
-                         lead=self._lead)
+                         lead=self._lead, subgoal_clip=self._clip)
 
     @property
     def framework(self) -> str:
@@ -144,9 +153,14 @@ class GuidedEnv(brax_base.Wrapper):
     def lead(self) -> float:
         return self._lead
 
+    @property
+    def subgoal_clip(self) -> bool:
+        return self._clip
+
     def retarget(self, ps: env_lib.InsertionState, p: jax.Array) -> jax.Array:
         """The target ``p_l`` the framework sets for one env's state at measured pose ``p``."""
-        return next_target(self._framework, self._policy, self._reference, self._n, self._lead, ps.step, p, ps.target)
+        return next_target(self._framework, self._policy, self._reference, self._n, self._lead, ps.step, p, ps.target,
+                           clip=self._clip)
 
     def target(self, state: brax_base.State) -> jax.Array:
         """The target the framework sets for this (unbatched) Brax state."""
@@ -159,13 +173,23 @@ class GuidedEnv(brax_base.Wrapper):
         return self.env.step(state, action, retarget=self.retarget)
 
 
-def next_target(framework: str, policy, reference, subgoal_every: int, lead: float, step, p, current, p_h=None):
+def next_target(framework: str, policy, reference, subgoal_every: int, lead: float, step, p, current, p_h=None,
+                clip: bool = False):
     """The framework's target ``p_l`` after ``step`` policy steps at measured pose ``p``
-    (``current``: the target held so far). Training (:class:`GuidedEnv`) and the CPU
-    deployment wrapper both call this."""
+    (``current``: the target held so far), with ``clip`` held inside the box between ``p`` and
+    the goal (:func:`clip_to_goal`). Training (:class:`GuidedEnv`) and the CPU deployment
+    wrapper both call this."""
     p_h = jnp.zeros(6) if p_h is None else p_h
-    return TABLE[check_framework(framework)].rule(framework, policy, reference, subgoal_every, lead, step, p, current,
-                                                   p_h)
+    t = TABLE[check_framework(framework)].rule(framework, policy, reference, subgoal_every, lead, step, p, current, p_h)
+    return clip_to_goal(t, p, p_h) if clip else t
+
+
+def clip_to_goal(target, p, p_h):
+    """``target`` clipped, per axis, to the box between the pose ``p`` and the goal ``p_h``
+    (shapes ``[..., 6]``): never past the goal, never behind the pose. Applied to the held
+    target at every step, the box shrinks as the part advances, so an axis the force term has
+    pushed past its target takes the pose as its target instead of being pulled back."""
+    return jnp.clip(target, jnp.minimum(p, p_h), jnp.maximum(p, p_h))
 
 
 def lead_factor(env: env_lib.InsertionEnv, s: float = 1.0, pd: float = 1.0) -> float:

@@ -82,6 +82,11 @@ class TrainConfig:
     """Trajectory framework: hgcil (ours), gcbc, bc, recorded or vanilla (no trajectory learning)."""
     subgoal_every: int = 50
     """n: policy steps between HGCIL sub-goals."""
+    subgoal_clip: bool = False
+    """Clip the trajectory level's target, per axis, to the box between the measured pose and
+    the goal at every step (:func:`hybrid_assembly.imitation.guidance.clip_to_goal`): never past
+    the goal, never behind the pose. Off as in the paper; HDMI's skill sets sub-goals past the
+    seat that the stiff lateral axes follow into the walls (docs/tasks.md). Bundles store it."""
     skill: skill.SkillConfig = skill.SkillConfig(steps=5_000, eval_every=1_000)
     """Skill-policy training when no ``skill_path`` is given (its method follows the framework)."""
     init_policy: str | None = dataclasses.field(default=None, metadata=_LOOP)
@@ -368,7 +373,8 @@ def eval_keys(seed, n: int) -> jax.Array:
 
 def build_env(cfg: TrainConfig, policy: skill.SkillPolicy | None, reference: np.ndarray | None) -> guidance.GuidedEnv:
     base = envs.load(cfg.env.task, config=cfg.env)
-    return guidance.GuidedEnv(base, cfg.framework, policy=policy, reference=reference, subgoal_every=cfg.subgoal_every)
+    return guidance.GuidedEnv(base, cfg.framework, policy=policy, reference=reference, subgoal_every=cfg.subgoal_every,
+                              subgoal_clip=cfg.subgoal_clip)
 
 
 class Trainer(NamedTuple):
