@@ -63,9 +63,11 @@ six (P-14, P-24); on the others the row is skipped."""
 PER_AXIS_ACTIONS: dict[str, tuple] = {
     "position but z 0.5, K_p^f x5 (s 1 1 0.5 1 1 1)": ((1.0, 1.0, 0.5, 1.0, 1.0, 1.0), 0.0, 1.0),
     "position but z 0.5 (s 1 1 0.5 1 1 1)": ((1.0, 1.0, 0.5, 1.0, 1.0, 1.0), 0.0, 0.0),
+    "position across, z and rotation 0.5, K_p^f x5 (s 1 1 0.5 0.5 0.5 0.5)": ((1.0, 1.0, 0.5, 0.5, 0.5, 0.5), 0.0, 1.0),
 }
 """Constant actions with a selection per axis (``--per-axis``: P-14 and P-24 only): position
-across the insertion axis and in rotation, a force-position mix along z. Under HGCIL on HDMI's
+across the insertion axis, a force-position mix along z, in rotation position or the mix (a
+part tilted in the hand needs to turn as the walls straighten it). Under HGCIL on HDMI's
 robust cells they seat far more than any single selection (docs/results.md)."""
 
 CONSTANTS: dict[str, tuple] = {**ACTIONS, **PER_AXIS_ACTIONS}

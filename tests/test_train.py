@@ -91,6 +91,15 @@ def test_a_constant_start_action_is_checked_against_the_task():
     assert train.make_config("cpu", {"sac.actor_init_action": per_axis, "sac.actor_mean_reg": 0.0}).anchor_to_start is False
 
 
+def test_task_defaults_come_before_the_preset_and_the_overrides():
+    """HDMI clips its trajectory level's target at the goal (train.TASK_DEFAULTS); L does not;
+    ``--set`` still decides."""
+    assert train.make_config("cpu", task="hdmi").subgoal_clip is True
+    assert train.make_config("cpu", task="l_insertion").subgoal_clip is False
+    assert train.make_config("cpu", task="condenser").subgoal_clip is False
+    assert train.make_config("tiny", {"subgoal_clip": False}, task="hdmi").subgoal_clip is False
+
+
 def test_the_paper_preset_is_the_measured_gpu_recipe():
     """``--preset paper`` trains what the GPU sweep of the defaults runs (the recipe whose
     seeds docs/learning.md reports): the same envs, updates and replay, the paper's 100K env

@@ -261,16 +261,23 @@ the recipe whose 6 of 6 seeds end at 0.91-0.98 on one GPU; on 2 CPU cores its 3 
 512 per step)."""
 
 
+TASK_DEFAULTS: dict[str, dict[str, Any]] = {"hdmi": {"subgoal_clip": True}}
+"""Where a task's training departs from :class:`TrainConfig`'s defaults (applied before the
+preset and the overrides, so ``--set`` still wins). HDMI clips the trajectory level's target
+at the goal: its skill sets sub-goals past the seat (docs/tasks.md, "HDMI: the problem
+questioned"); on L the clip changes little and L's results were measured without it."""
+
+
 def make_config(preset: str = "cpu", overrides: dict[str, Any] | None = None, task: str = "l_insertion",
                 uncertainty: str = "robust") -> TrainConfig:
     """A :class:`TrainConfig` for ``task`` (``envs.names()``: its env config on its
-    ``uncertainty`` distribution, ``robust`` or ``nominal``, is the starting point) from a
-    preset and dotted-path overrides."""
+    ``uncertainty`` distribution, ``robust`` or ``nominal``, is the starting point, with the
+    task's :data:`TASK_DEFAULTS`) from a preset and dotted-path overrides."""
     from hybrid_assembly import configs
 
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-    base = TrainConfig(env=training_env(task, uncertainty))
+    base = configs.override(TrainConfig(env=training_env(task, uncertainty)), TASK_DEFAULTS.get(task, {}))
     return configs.override(configs.override(base, PRESETS[preset]), overrides or {})
 
 
