@@ -31,6 +31,16 @@ from hybrid_assembly.robot import ur3e
 Boxes = dict[str, tuple[np.ndarray, np.ndarray]]
 """Geom name -> (lower corner, upper corner) of an axis-aligned box [m]."""
 
+Rotated = dict[str, tuple[np.ndarray, np.ndarray, tuple[float, float, float]]]
+"""Geom name -> (centre, half-sizes, Euler angles xyz [rad]) of a turned box [m] (a chamfer's
+sloped face, ``envs/hdmi/scene.py``)."""
+
+
+def rotated_boxes(scene) -> Rotated:
+    """A scene's turned fixture boxes (``scene.rotated_boxes()``; none where it has no such method)."""
+    f = getattr(scene, "rotated_boxes", None)
+    return f() if f is not None else {}
+
 
 @dataclasses.dataclass(frozen=True)
 class Pair:
@@ -123,18 +133,27 @@ def box_xml(name: str, lo, hi, rgba: str, cls: str = "fixture") -> str:
             f'size="{h[0]:.7g} {h[1]:.7g} {h[2]:.7g}" rgba="{rgba}"/>')
 
 
+def rotated_box_xml(name: str, centre, half, euler, rgba: str, cls: str = "fixture") -> str:
+    """A box geom of half-sizes ``half`` at ``centre``, turned by Euler angles ``euler`` (xyz)."""
+    c, h = np.asarray(centre, float), np.asarray(half, float)
+    return (f'<geom name="{name}" class="{cls}" type="box" pos="{c[0]:.7g} {c[1]:.7g} {c[2]:.7g}" '
+            f'size="{h[0]:.7g} {h[1]:.7g} {h[2]:.7g}" euler="{euler[0]:.7g} {euler[1]:.7g} {euler[2]:.7g}" '
+            f'rgba="{rgba}"/>')
+
+
 def cell_xml(*, model: str, part: Boxes, fixture: Boxes, pairs: tuple[Pair, ...], part_offset: float,
              inertial_pos: tuple[float, float, float], part_mass: float, fixture_pos, friction: float,
              timestep: float, solver: str, iterations: int, ls_iterations: int, cone: str, collisions: bool,
              max_contact_points: int, floor_z: float = 0.0, part_rgba: str = "0.85 0.55 0.15 1",
-             fixture_rgba: str = "0.3 0.45 0.7 1") -> str:
+             fixture_rgba: str = "0.3 0.45 0.7 1", rotated: Rotated | None = None) -> str:
     """The MJCF of a cell.
 
     ``part_offset`` is the distance from the flange to the part frame along the flange axis
     (grasp offset plus the part's height: the part frame is at the part's bottom). The part
     frame's axes: part x = flange y, part y = flange x, part z = -flange z, so with the tool
     pointing down the part frame is parallel to the task frame. ``floor_z`` is the height of
-    the fixture's floor plane in the task frame (below 0 where a slot goes into the floor).
+    the fixture's floor plane in the task frame (below 0 where a slot goes into the floor);
+    ``rotated``: more fixture boxes, turned (:data:`Rotated`; the compiler's angles are radians).
     """
     tool = ['<site name="flange" size="0.004" rgba="1 0 0 1"/>',
             f'<site name="part_nominal" pos="0 0 {part_offset:.7g}" quat="0 0.70710678118 0.70710678118 0" size="0.002"/>',
@@ -152,6 +171,8 @@ def cell_xml(*, model: str, part: Boxes, fixture: Boxes, pairs: tuple[Pair, ...]
            + ' size="0.06 0.06 0.01" rgba="0.5 0.5 0.55 1"/>']
     for name, (lo, hi) in fixture.items():
         fix.append("  " + box_xml(name, lo, hi, fixture_rgba))
+    for name, (c, h, e) in (rotated or {}).items():
+        fix.append("  " + rotated_box_xml(name, c, h, e, fixture_rgba))
     fix.append("</body>")
     pair_xml = "\n".join(p.xml(friction) for p in pairs)
     custom = (f'  <custom><numeric name="max_contact_points" data="{max_contact_points}"/></custom>\n'

@@ -155,15 +155,24 @@ class CellModel:
 
     def __init__(self, mj_model: mujoco.MjModel, scene, unc: Uncertainty):
         self.unc = unc
-        boxes0 = scene.fixture_boxes()
-        boxes1 = dataclasses.replace(scene, clearance=scene.clearance + 1e-3).fixture_boxes()
-        self._ids = np.array([mj_model.geom(n).id for n in boxes0])
-        pos = lambda b: np.stack([(lo + hi) / 2 for lo, hi in b.values()])  # noqa: E731
-        size = lambda b: np.stack([(hi - lo) / 2 for lo, hi in b.values()])  # noqa: E731
+        from hybrid_assembly.envs import cell
+
+        wider = dataclasses.replace(scene, clearance=scene.clearance + 1e-3)
+        boxes0, boxes1 = scene.fixture_boxes(), wider.fixture_boxes()
+        rot0, rot1 = cell.rotated_boxes(scene), cell.rotated_boxes(wider)
+        self._ids = np.array([mj_model.geom(n).id for n in [*boxes0, *rot0]])
+
+        def pos(b, r):
+            return np.stack([(lo + hi) / 2 for lo, hi in b.values()] + [c for c, _, _ in r.values()])
+
+        def size(b, r):
+            return np.stack([(hi - lo) / 2 for lo, hi in b.values()] + [h for _, h, _ in r.values()])
+
         self._c0 = float(scene.clearance)
-        self._pos0, self._size0 = pos(boxes0), size(boxes0)
-        # Exact: every corner is linear in the clearance.
-        self._dpos, self._dsize = (pos(boxes1) - self._pos0) / 1e-3, (size(boxes1) - self._size0) / 1e-3
+        self._pos0, self._size0 = pos(boxes0, rot0), size(boxes0, rot0)
+        # Exact: every corner (and a turned box's centre and size) is linear in the clearance.
+        self._dpos = (pos(boxes1, rot1) - self._pos0) / 1e-3
+        self._dsize = (size(boxes1, rot1) - self._size0) / 1e-3
         self._part = mj_model.body("part").id
         rot = np.zeros(9)
         mujoco.mju_quat2Mat(rot, mj_model.body_quat[self._part])

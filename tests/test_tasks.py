@@ -120,6 +120,48 @@ def test_the_new_cells_are_tight_where_the_parts_locate():
         + _gap(m, "cond_hook", 1, +1, "fix_side_pos", -1) + _gap(m, "fix_side_neg", 1, +1, "cond_hook", -1))
 
 
+def test_the_hdmi_port_can_have_a_lead_in_chamfer():
+    """``lead_in``: per wall a box turned 45° whose upper inner face runs from the channel's edge
+    (lead_in below the port's top) up and out to a ridge at the top; the walls are lowered under
+    it, the tip collides with it, the cell uncertainty moves it with the clearance, and 0 builds
+    the square-edged port exactly as before."""
+    import dataclasses
+
+    import mujoco
+    from hybrid_assembly.envs import uncertainty as unc
+
+    assert cell.model_digest(HDMIScene(lead_in=0.0)) == cell.model_digest(HDMIScene())
+    assert cell.rotated_boxes(HDMIScene()) == {} and cell.rotated_boxes(CondenserScene()) == {}
+    sc = HDMIScene(lead_in=0.0008)
+    m = mujoco.MjModel.from_xml_string(sc.xml())
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    fx = d.xpos[m.body("fixture").id]
+    hx, hy, top = (sc.tip_thickness + sc.clearance) / 2, (sc.tip_width + sc.clearance) / 2, sc.port_depth
+
+    def on_surface(geom, pt):  # max |local| / half-size: 1 on the surface, < 1 inside
+        g = m.geom(geom).id
+        loc = d.geom_xmat[g].reshape(3, 3).T @ (fx + np.asarray(pt) - d.geom_xpos[g])
+        return float(np.max(np.abs(loc) / m.geom_size[g]))
+
+    a = sc.lead_in
+    for t in (0.0, 0.5, 1.0):  # along the slope, from the channel's edge to the ridge
+        assert on_surface("lead_xneg", [-hx - t * a, 0.0, top - a + t * a]) == pytest.approx(1.0, abs=1e-6)
+        assert on_surface("lead_ypos", [0.0, hy + t * a, top - a + t * a]) == pytest.approx(1.0, abs=1e-6)
+    assert on_surface("lead_xpos", [hx - 1e-5, 0.0, top - a]) > 1.0  # nothing of it in the channel
+    assert m.geom("port_xneg").pos[2] + m.geom("port_xneg").size[2] == pytest.approx(top - a)
+    pairs = {(m.geom(int(m.pair_geom1[i])).name, m.geom(int(m.pair_geom2[i])).name) for i in range(m.npair)}
+    assert {("plug_tip", f"lead_{w}") for w in ("xneg", "xpos", "yneg", "ypos")} <= pairs
+    assert m.npair == mujoco.MjModel.from_xml_string(HDMIScene().xml()).npair + 4
+    # The clearance draw moves the chamfers exactly as a scene of that clearance builds them.
+    cm = unc.CellModel(m, sc, unc.Uncertainty(clearance_range=(0.0003, 0.0006)))
+    built = cell.rotated_boxes(dataclasses.replace(sc, clearance=0.0006))
+    i = list(sc.fixture_boxes()).__len__() + list(built).index("lead_xpos")
+    np.testing.assert_allclose(cm._pos0[i] + (0.0006 - sc.clearance) * cm._dpos[i], built["lead_xpos"][0], atol=1e-9)
+    with pytest.raises(ValueError, match="lead_in must be in"):
+        HDMIScene(lead_in=0.002)
+
+
 @pytest.mark.parametrize("name", NEW_TASKS)
 def test_the_straight_line_goes_through_the_fixture_but_the_path_does_not(name):
     env = envs.load(name)

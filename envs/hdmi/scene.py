@@ -90,6 +90,12 @@ class HDMIScene(cell.CellConfig):
     """Mass of the plug [kg]."""
     friction: float = 0.5
     """Sliding friction coefficient of the part-fixture pairs."""
+    lead_in: float = 0.0
+    """Size of a 45° lead-in chamfer along the top inner edge of each of the port's four walls
+    [m] (0: square edges). Real receptacles have one; it turns a lateral error of up to about
+    this much into a force across that a compliant or force-following policy can slide along.
+    Modelled as a box turned 45° whose face is the slope, on walls lowered by ``lead_in``
+    (:meth:`rotated_boxes`); at most half the wall and clear of the shield springs."""
 
     task: ClassVar[str] = "hdmi"
 
@@ -104,6 +110,10 @@ class HDMIScene(cell.CellConfig):
             raise ValueError("port_depth must be shorter than the tip, or the plug body lands on the port")
         if not 0 <= self.spring_interference < 0.0005 or not 0 < self.spring_height <= self.port_depth:
             raise ValueError("spring_interference must be in [0, 0.5 mm) and spring_height in (0, port_depth]")
+        top = min(self.port_wall / 2, (self.port_depth - self.spring_height) / 2)
+        if not 0 <= self.lead_in <= top:
+            raise ValueError(f"lead_in must be in [0, {top * 1e3:.2f} mm] (half the wall, clear of the springs), "
+                             f"got {self.lead_in * 1e3:.2f} mm")
 
     # ---------------------------------------------------------------- geometry
     @property
@@ -126,7 +136,8 @@ class HDMIScene(cell.CellConfig):
         """The port's walls and the obstacle in the task frame."""
         import numpy as np
 
-        c, pw, dp = self.clearance, self.port_wall, self.port_depth
+        c, pw = self.clearance, self.port_wall
+        dp = self.port_depth - self.lead_in  # the walls' top, lowered under a lead-in's ridge
         hx, hy = (self.tip_thickness + c) / 2, (self.tip_width + c) / 2
         ox = -(self.body_thickness / 2 + self.obstacle_gap)
         ow = self.obstacle_width / 2
@@ -143,8 +154,29 @@ class HDMIScene(cell.CellConfig):
                             np.array([hx + 0.0005, hy / 2, self.spring_height])),
         }
 
+    def rotated_boxes(self) -> cell.Rotated:
+        """The lead-in chamfers (none without ``lead_in``): per wall, a box of square section
+        turned 45° about the wall's long axis, centred ``lead_in`` out from the channel's edge at
+        the lowered top, so that its inner upper face runs from the channel's edge at
+        ``port_depth - lead_in`` up and out to a ridge ``lead_in`` out at ``port_depth``."""
+        import numpy as np
+
+        a = self.lead_in
+        if a <= 0:
+            return {}
+        c, pw, z = self.clearance, self.port_wall, self.port_depth - self.lead_in
+        hx, hy = (self.tip_thickness + c) / 2, (self.tip_width + c) / 2
+        r = a / np.sqrt(2.0)
+        q = np.pi / 4
+        return {
+            "lead_xneg": (np.array([-hx - a, 0.0, z]), np.array([r, hy + pw, r]), (0.0, q, 0.0)),
+            "lead_xpos": (np.array([hx + a, 0.0, z]), np.array([r, hy + pw, r]), (0.0, q, 0.0)),
+            "lead_yneg": (np.array([0.0, -hy - a, z]), np.array([hx, r, r]), (q, 0.0, 0.0)),
+            "lead_ypos": (np.array([0.0, hy + a, z]), np.array([hx, r, r]), (q, 0.0, 0.0)),
+        }
+
     def contact_pairs(self) -> tuple[cell.Pair, ...]:
-        pairs = [cell.Pair(TIP, g) for g in ("fix_floor",) + WALLS + ("obstacle",)]
+        pairs = [cell.Pair(TIP, g) for g in ("fix_floor",) + WALLS + tuple(self.rotated_boxes()) + ("obstacle",)]
         pairs += [cell.Pair(TIP, g, solref=self.spring_solref) for g in SPRINGS]
         pairs += [cell.Pair(BODY, g) for g in ("fix_floor",) + WALLS + ("obstacle",)]
         return tuple(pairs)
@@ -164,7 +196,7 @@ class HDMIScene(cell.CellConfig):
     def xml(self) -> str:
         return cell.cell_xml(
             model="ur3e_hdmi_insertion", part=self.part_boxes(), fixture=self.fixture_boxes(),
-            pairs=self.contact_pairs(), part_offset=self.grasp_offset + self.height,
+            pairs=self.contact_pairs(), part_offset=self.grasp_offset + self.height, rotated=self.rotated_boxes(),
             inertial_pos=(0.0, 0.0, self.tip_length + self.body_height / 2), part_mass=self.part_mass,
             friction=self.friction, **self.cell_options(), part_rgba="0.15 0.15 0.18 1", fixture_rgba="0.35 0.6 0.35 1")
 

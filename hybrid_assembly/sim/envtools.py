@@ -11,6 +11,7 @@ import jax
 import mujoco
 import numpy as np
 
+from hybrid_assembly.envs import cell
 from hybrid_assembly.envs import insertion as env_lib
 from hybrid_assembly.robot import ur3e
 from hybrid_assembly.sim import scripted
@@ -34,7 +35,7 @@ def model_summary(env: env_lib.InsertionEnv) -> str:
                      f"{ur3e.TORQUE_LIMIT[i]:>13.0f} {ur3e.SERVO_KP[i]:>8.0f}/{ur3e.SERVO_KV[i]:<5.0f}")
     lines.append("")
     lines.append("Colliding geoms (part / fixture), all others visual only:")
-    for name in [*cfg.scene.part_boxes(), "fix_floor", *cfg.scene.fixture_boxes()]:
+    for name in [*cfg.scene.part_boxes(), "fix_floor", *cfg.scene.fixture_boxes(), *cell.rotated_boxes(cfg.scene)]:
         g = m.geom(name)
         size = " x ".join(f"{2e3 * s:.1f}" for s in g.size) if _GEOM_TYPES[int(g.type[0])] == "mjGEOM_BOX" else "-"
         lines.append(f"  {name:<14} {_GEOM_TYPES[int(g.type[0])][7:].lower():<6} size [mm] {size}")
