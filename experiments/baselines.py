@@ -64,10 +64,12 @@ PER_AXIS_ACTIONS: dict[str, tuple] = {
     "position but z 0.5, K_p^f x5 (s 1 1 0.5 1 1 1)": ((1.0, 1.0, 0.5, 1.0, 1.0, 1.0), 0.0, 1.0),
     "position but z 0.5 (s 1 1 0.5 1 1 1)": ((1.0, 1.0, 0.5, 1.0, 1.0, 1.0), 0.0, 0.0),
     "position across, z and rotation 0.5, K_p^f x5 (s 1 1 0.5 0.5 0.5 0.5)": ((1.0, 1.0, 0.5, 0.5, 0.5, 0.5), 0.0, 1.0),
+    "across and z 0.5, rotation position, K_p^f x5 (s 0.5 0.5 0.5 1 1 1)": ((0.5, 0.5, 0.5, 1.0, 1.0, 1.0), 0.0, 1.0),
 }
-"""Constant actions with a selection per axis (``--per-axis``: P-14 and P-24 only): position
-across the insertion axis, a force-position mix along z, in rotation position or the mix (a
-part tilted in the hand needs to turn as the walls straighten it). Under HGCIL on HDMI's
+"""Constant actions with a selection per axis (``--per-axis``: P-14 and P-24 only): position or
+a mix across the insertion axis (a lead-in chamfer steers a compliant part), a force-position
+mix along z, in rotation position or the mix (a part tilted in the hand needs to turn as the
+walls straighten it). Under HGCIL on HDMI's
 robust cells they seat far more than any single selection (docs/results.md)."""
 
 CONSTANTS: dict[str, tuple] = {**ACTIONS, **PER_AXIS_ACTIONS}
