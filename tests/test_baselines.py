@@ -51,10 +51,14 @@ def test_rows_add_one_twisted_row_per_gain_in_one_program():
     assert [r[0] for r in rows] == [*bl.PER_AXIS_ACTIONS, f"{bl.PER_AXIS_TWIST_ON} + force twist 0.01/N below 7 mm",
                                     f"{bl.PER_AXIS_TWIST_ON} + force twist 0.05/N"]
     acts, gains, below = bl._programs(space, rows)
-    assert acts.shape == (4, 14)
-    np.testing.assert_allclose(np.asarray(gains), [0.0, 0.0, 0.01, 0.05])
-    assert float(below[2]) == pytest.approx(0.007) and np.isinf(np.asarray(below)[[0, 1, 3]]).all()
-    np.testing.assert_allclose(np.asarray(acts[2]), np.asarray(acts[0]))  # the twisted rows act on twist_on
+    n = len(bl.PER_AXIS_ACTIONS)
+    assert acts.shape == (n + 2, 14)
+    np.testing.assert_allclose(np.asarray(gains), [0.0] * n + [0.01, 0.05])
+    assert float(below[n]) == pytest.approx(0.007)
+    assert np.isinf(np.delete(np.asarray(below), n)).all()
+    on = list(bl.PER_AXIS_ACTIONS).index(bl.PER_AXIS_TWIST_ON)
+    for i in (n, n + 1):  # the twisted rows act on twist_on
+        np.testing.assert_allclose(np.asarray(acts[i]), np.asarray(acts[on]))
     with pytest.raises(ValueError, match="acts on one of the actions"):
         bl._rows(bl.ACTIONS, twists, "no such action")
     assert bl.default_twist_on("P-14") == bl.PER_AXIS_TWIST_ON and bl.default_twist_on("P-9") == bl.NEUTRAL
