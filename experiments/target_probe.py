@@ -49,7 +49,7 @@ def follow(target: jax.Array, subgoal: jax.Array, p: jax.Array, max_step: jax.Ar
     """The next tracking target: ``target`` moved toward ``subgoal`` by at most ``max_step`` per
     axis (``inf``: straight to it); with ``clip`` the sub-goal is first clipped, per axis, to
     the box between the pose ``p`` and the goal (0). Shapes ``[..., 6]``."""
-    sg = jnp.where(clip, jnp.clip(subgoal, jnp.minimum(p, 0.0), jnp.maximum(p, 0.0)), subgoal)
+    sg = jnp.where(clip, guidance.clip_to_goal(subgoal, p, jnp.zeros_like(p)), subgoal)
     return target + jnp.clip(sg - target, -max_step, max_step)
 
 
