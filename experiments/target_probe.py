@@ -19,13 +19,16 @@ trainer's held-out episodes and cells for ``--seed``:
       --skill runs/hdmi_robust_scratch/skill --speeds 0 3 10 20 --twist 0 0.02 [--clip]
 
 Prints one row per (speed, twist) and writes ``target_probe.json`` to ``--out``. A diagnostic,
-not a framework: training and deployment track HGCIL's sub-goals as the paper does. Measured
+not a framework: the probe sets the clip itself (``--clip``), so it runs with the trajectory
+level's own ``subgoal_clip`` off, whatever the task's default (HDMI's is on: the clip became
+part of the trajectory level, :func:`hybrid_assembly.imitation.guidance.clip_to_goal`). Measured
 results: ``docs/tasks.md`` (HDMI: the problem questioned).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import pathlib
@@ -60,6 +63,7 @@ def run(cfg: train.TrainConfig, starts: int, action: str, speeds, twists, clip: 
         raise ValueError(f"unknown action {action!r}; choose one of {sorted(known)}")
     if cfg.framework != "hgcil":
         raise ValueError(f"the probe changes how HGCIL's sub-goals are tracked; framework is {cfg.framework!r}")
+    cfg = dataclasses.replace(cfg, subgoal_clip=False)  # the probe's --clip decides, not the task default
     pol, ref = train.trajectory_level(cfg, None, log=log)
     genv = train.build_env(cfg, pol, ref)
     env = genv.unwrapped
