@@ -124,15 +124,18 @@ def test_the_hdmi_port_can_have_a_lead_in_chamfer():
     """``lead_in``: per wall a box turned 45° whose upper inner face runs from the channel's edge
     (lead_in below the port's top) up and out to a ridge at the top; the walls are lowered under
     it, the tip collides with it, the cell uncertainty moves it with the clearance, and 0 builds
-    the square-edged port exactly as before."""
+    the square-edged port (no chamfer boxes, walls to the top)."""
     import dataclasses
 
     import mujoco
     from hybrid_assembly.envs import uncertainty as unc
 
-    assert cell.model_digest(HDMIScene(lead_in=0.0)) == cell.model_digest(HDMIScene())
-    assert cell.rotated_boxes(HDMIScene()) == {} and cell.rotated_boxes(CondenserScene()) == {}
-    sc = HDMIScene(lead_in=0.0008)
+    square = HDMIScene(lead_in=0.0)
+    assert cell.rotated_boxes(square) == {} and cell.rotated_boxes(CondenserScene()) == {}
+    assert cell.model_digest(square) != cell.model_digest(HDMIScene())
+    assert square.fixture_boxes()["port_xneg"][1][2] == pytest.approx(square.port_depth)  # walls to the top
+    sc = HDMIScene()
+    assert sc.lead_in == pytest.approx(0.0008)  # the task's port has one by default
     m = mujoco.MjModel.from_xml_string(sc.xml())
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
@@ -152,7 +155,7 @@ def test_the_hdmi_port_can_have_a_lead_in_chamfer():
     assert m.geom("port_xneg").pos[2] + m.geom("port_xneg").size[2] == pytest.approx(top - a)
     pairs = {(m.geom(int(m.pair_geom1[i])).name, m.geom(int(m.pair_geom2[i])).name) for i in range(m.npair)}
     assert {("plug_tip", f"lead_{w}") for w in ("xneg", "xpos", "yneg", "ypos")} <= pairs
-    assert m.npair == mujoco.MjModel.from_xml_string(HDMIScene().xml()).npair + 4
+    assert m.npair == mujoco.MjModel.from_xml_string(square.xml()).npair + 4
     # The clearance draw moves the chamfers exactly as a scene of that clearance builds them.
     cm = unc.CellModel(m, sc, unc.Uncertainty(clearance_range=(0.0003, 0.0006)))
     built = cell.rotated_boxes(dataclasses.replace(sc, clearance=0.0006))

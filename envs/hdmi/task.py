@@ -15,7 +15,7 @@ F_PUSH = 10.0
 
 
 ROBUST = Uncertainty(
-    fixture_xy=(0.00006, 0.00006), fixture_yaw=0.003, ft_bias=(2.0, 0.1), clearance_range=None,
+    fixture_xy=(0.0005, 0.0005), fixture_yaw=0.003, ft_bias=(2.0, 0.1), clearance_range=None,
     friction_range=None, grasp_pos=(0.00004, 0.00004, 0.0003), grasp_tilt=float(np.deg2rad(0.25)),
     servo_gain=(0.8, 1.2))
 """The task's real-cell uncertainty (training's default): ranges and reasons in ``docs/uncertainty.md``."""
