@@ -92,9 +92,11 @@ class ForceTwist:
 
     gain: float = 0.02
     """a_p per newton of measured force (a_p in [-1, 1]; 1 is the action space's pose_scale, 10 mm/s)."""
-    below: float | None = 0.007
-    """Height above the goal [m] under which the rule acts (None: always); 7 mm is 1 mm into
-    HDMI's 8 mm channel."""
+    below: float | None = None
+    """Height above the goal [m] under which the rule acts (None, the default: always). On
+    HDMI's port with its lead-in the part meets the chamfer 7.2-8 mm above the goal, so a rule
+    held to below 7 mm (1 mm into the channel; this default until git f55f40a) never acts where
+    it is needed: 25 % of the 64 robust episodes against 61 % acting always (docs/tasks.md)."""
 
     def __post_init__(self):
         if not self.gain >= 0:

@@ -46,7 +46,7 @@ def test_force_twist_yields_to_the_measured_push_only_inside_the_channel():
 
 def test_rows_add_one_twisted_row_per_gain_in_one_program():
     space = action_spaces.get_action_space("P-14")
-    twists = (bl.ForceTwist(0.01), bl.ForceTwist(0.05, None))
+    twists = (bl.ForceTwist(0.01, 0.007), bl.ForceTwist(0.05))
     rows = bl._rows(bl.PER_AXIS_ACTIONS, twists, bl.PER_AXIS_TWIST_ON)
     assert [r[0] for r in rows] == [*bl.PER_AXIS_ACTIONS, f"{bl.PER_AXIS_TWIST_ON} + force twist 0.01/N below 7 mm",
                                     f"{bl.PER_AXIS_TWIST_ON} + force twist 0.05/N"]
@@ -59,6 +59,7 @@ def test_rows_add_one_twisted_row_per_gain_in_one_program():
     on = list(bl.PER_AXIS_ACTIONS).index(bl.PER_AXIS_TWIST_ON)
     for i in (n, n + 1):  # the twisted rows act on twist_on
         np.testing.assert_allclose(np.asarray(acts[i]), np.asarray(acts[on]))
+    assert bl.ForceTwist().below is None  # by default it acts everywhere: on a lead-in, from the mouth on
     with pytest.raises(ValueError, match="acts on one of the actions"):
         bl._rows(bl.ACTIONS, twists, "no such action")
     assert bl.default_twist_on("P-14") == bl.PER_AXIS_TWIST_ON and bl.default_twist_on("P-9") == bl.NEUTRAL

@@ -52,8 +52,8 @@ class ExperimentBaselines:
     """Gains [a_p per N] of a memoryless force-feedback rule: a twist across the insertion axis against the measured force, below --twist-below. One more row per gain under every framework and scripted path."""
     actions: tuple[str, ...] = ()
     """Only these constant actions (names as in the table; default: all). Each row costs a rollout of every episode."""
-    twist_below: float | None = 7.0
-    """Height above the goal [mm] under which the force twist acts (None: always)."""
+    twist_below: float | None = None
+    """Height above the goal [mm] under which the force twist acts (default None: always)."""
     twist_on: str | None = None
     """The constant action the force twist acts on (default: the per-axis constant on P-14/P-24, else the base gains)."""
     preset: Preset = "cpu"
