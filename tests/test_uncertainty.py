@@ -96,3 +96,15 @@ def test_every_episode_draws_its_own_cell_and_the_privileged_vector_reads_it():
     assert cfg.uncertainty == unc.Uncertainty(fixture_xy=(0.001, 0.001), fixture_yaw=0.01, ft_bias=(0.5, 0.02))
     with pytest.raises(ValueError, match="range"):
         unc.Uncertainty(friction_range=(0.5, 0.2))
+
+
+def test_hdmis_lateral_budget_needs_the_lead_in_and_fits_it():
+    """HDMI's robust errors across the port (fixture belief, grasp offset, yaw at the tip's
+    corner, tilt at its end) add to more than the channel's clearance a side, so a blind
+    policy meets the chamfer, and to no more than the lead-in catches, so it can slide in."""
+    from hybrid_assembly.envs.hdmi import task as hdmi
+
+    u, sc = hdmi.ROBUST, hdmi.HDMIScene()
+    corner = np.hypot(sc.tip_thickness, sc.tip_width) / 2
+    worst = max(u.fixture_xy) + max(u.grasp_pos[:2]) + u.fixture_yaw * corner + np.tan(u.grasp_tilt) * sc.tip_length
+    assert sc.clearance / 2 < worst <= sc.lead_in + sc.clearance / 2
