@@ -310,17 +310,19 @@ def plot(path: pathlib.Path, rows: list[dict]) -> None:
 
     fws = list(dict.fromkeys(r["framework"] for r in rows))
     acts = list(dict.fromkeys(r["action"] for r in rows))
-    fig, ax = plt.subplots(figsize=(max(7, 1.6 * len(fws) * len(acts) / 3), 4.2))
+    fig, ax = plt.subplots(figsize=(max(7, 1.6 * len(fws) * len(acts) / 3), 4.2 + 0.16 * len(acts)))
     width = 0.8 / len(acts)
-    for j, a in enumerate(acts):
+    colours = plt.get_cmap("tab20" if len(acts) > 10 else "tab10")
+    for j, a in enumerate(acts):  # one colour per action; a feedback rule on top of one is hatched
         xs = [i + (j - (len(acts) - 1) / 2) * width for i in range(len(fws))]
         ys = [next((r["success"] for r in rows if r["framework"] == f and r["action"] == a), 0.0) for f in fws]
-        ax.bar(xs, ys, width, label=a)
+        ax.bar(xs, ys, width, label=a, color=colours(j % colours.N), hatch="//" if " + " in a else None,
+               edgecolor="black" if " + " in a else None, linewidth=0.5)
     ax.set_xticks(range(len(fws)), fws)
     ax.set_ylabel("fraction seated (no learning)")
     ax.set_ylim(0, 1.05)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2 if len(acts) > 4 else 1)
     ax.set_title("policy-free baselines: constant actions and feedback rules, no learning")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
