@@ -96,7 +96,7 @@ class ForceTwist:
     """Height above the goal [m] under which the rule acts (None, the default: always). On
     HDMI's port with its lead-in the part meets the chamfer 7.2-8 mm above the goal, so a rule
     held to below 7 mm (1 mm into the channel; this default until git f55f40a) never acts where
-    it is needed: 25 % of the 64 robust episodes against 61 % acting always (docs/tasks.md)."""
+    it is needed: 25 % of the 64 robust episodes against 61-66 % acting always (docs/tasks.md)."""
 
     def __post_init__(self):
         if not self.gain >= 0:

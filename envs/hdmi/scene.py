@@ -92,7 +92,7 @@ class HDMIScene(cell.CellConfig):
     """Sliding friction coefficient of the part-fixture pairs."""
     lead_in: float = 0.0008
     """Size of a 45° lead-in chamfer along the top inner edge of each of the port's four walls
-    [m] (0: square edges, the port before git c553790). Real receptacles have one; it turns a
+    [m] (0: square edges, the default until git f55f40a). Real receptacles have one; it turns a
     lateral error of up to about this much into a force across that a compliant or
     force-following policy can slide along (0.8 mm: the robust distribution's ±0.5 mm fixture
     belief across plus the 0.2 mm a side of the channel; docs/uncertainty.md).
