@@ -133,6 +133,15 @@ class InsertionConfig:
     """Twist that maps to 1 in the observation [m/s, rad/s]."""
     obs_last_action: bool = True
     """Append the last action to the observation."""
+    force_yield: tuple[float, float] = (0.0, 0.0)
+    """A base rule the policy's action is a residual on (residual RL, Johannink et al. 2019;
+    Silver et al. 2018): before the action is mapped to gains, its twist across the insertion
+    axis gets ``a_p[x, y] -= force_yield * f[x, y]``, ``f`` the step-mean F/T force of the
+    observation the policy acted on [N] (offset and noise included), clipped to the box. The
+    memoryless force-following rule of ``experiment baselines --force-twist G`` is
+    ``force_yield = (G, G)`` on a constant action. Applied by :func:`applied_action`, which
+    training's step and the deployment wrapper both call; the observation's last action and
+    the replay keep the policy's own action. (0, 0), the default: the paper's action, off."""
     sensor_faults: faults_lib.SensorFaultConfig = faults_lib.SensorFaultConfig()
     """Sensor faults injected into the readings the controller sees (dropouts, spikes, NaN
     readings, a frozen joint encoder); all off by default. When any is on, every tick runs the
@@ -147,6 +156,8 @@ class InsertionConfig:
             raise ValueError(f"ik_solver must be one of {ik.IK_SOLVERS}, got {self.ik_solver!r}")
         if self.n_substeps < 1 or self.episode_length < 1:
             raise ValueError("n_substeps and episode_length must be >= 1")
+        if len(self.force_yield) != 2 or not all(math.isfinite(float(g)) and float(g) >= 0 for g in self.force_yield):
+            raise ValueError(f"force_yield takes 2 finite gains >= 0 (a_p per N across: x, y), got {tuple(self.force_yield)}")
         for f in ("start_pose", "start_range", "f_goal", "obs_vel_scale"):
             if len(getattr(self, f)) != 6:
                 raise ValueError(f"{f} must have 6 entries (x, y, z, phi, theta, psi)")
@@ -309,6 +320,18 @@ FAULT_METRIC_KEYS = ("sensor_code", "sensor_stop")
 """Metrics added when sensor faults are injected: the fault bits of the step's ticks
 (:data:`hybrid_assembly.robot.sensor_faults.CODES`) and whether the checks stopped the arm."""
 
+
+
+def applied_action(cfg: InsertionConfig, action: jax.Array, obs: jax.Array) -> jax.Array:
+    """The action the controller maps to gains for the policy's ``action`` chosen on ``obs``
+    (both ``[..., n]``): ``action`` itself unless :attr:`InsertionConfig.force_yield` is on,
+    then with ``a_p[x, y] - force_yield * f[x, y]`` (the observation's step-mean force, in N)
+    clipped to ``[-1, 1]``. Training's step and the deployment wrapper both call it."""
+    if not any(float(g) for g in cfg.force_yield):
+        return action
+    f_xy = obs[..., OBS_BLOCKS["wrench"]][..., :2] * jnp.asarray(cfg.reward.f_max[:2])
+    a_xy = jnp.clip(action[..., :2] - jnp.asarray(cfg.force_yield, action.dtype) * f_xy, -1.0, 1.0)
+    return jnp.concatenate([a_xy, action[..., 2:]], axis=-1)
 
 class InsertionEnv(brax_base.Env):
     """UR3e part insertion on MJX with the parallel position/force controller (Brax ``Env``), on
@@ -680,7 +703,7 @@ class InsertionEnv(brax_base.Env):
         cfg = self._config
         ps: InsertionState = state.pipeline_state
         action = jnp.clip(action, -1.0, 1.0)
-        gains = action_spaces.action_to_gains(self._space, cfg.gains, action)
+        gains = action_spaces.action_to_gains(self._space, cfg.gains, applied_action(cfg, action, state.obs))
         f_goal = jnp.asarray(cfg.f_goal)
         rng, k_ticks = jax.random.split(ps.rng)
         d, tick_state, stats, faults = self.run_ticks(ps, gains, k_ticks)

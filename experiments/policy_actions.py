@@ -14,6 +14,14 @@ action space) it reports:
 * ``flip``: among consecutive steps that are both saturated, the share that change sign
   (bang-bang between the edges).
 
+and, across the insertion axis (x and y), how the twist ``a_p`` answers the force it reads:
+the policy's own derivative ``d a_p[x] / d f[x]`` and ``d a_p[y] / d f[y]`` (per N of the
+step-mean F/T force in its observation) at every observation it acted on, as ``force_gain``
+(mean), ``force_gain_q`` (10/50/90th percentiles) and ``force_yield`` (the share of steps below
+-0.01 /N). A force-following rule such as ``experiment baselines --force-twist 0.2`` has -0.2 /N
+until it clips; a policy that ignores the force, 0. (A regression of actions on forces would
+mix this up with the force the previous, similar action caused.)
+
     python -m hybrid_assembly.experiments.policy_actions --run runs/r3_24k --epochs 0,30,60 --starts 16
 
 Prints one block per policy and writes ``policy_actions.json`` to ``--out``. Measured
@@ -60,6 +68,24 @@ def action_stats(actions: np.ndarray, live: np.ndarray) -> dict[str, list[float]
     return out
 
 
+def force_response(gains: np.ndarray, live: np.ndarray) -> dict[str, list[float]]:
+    """Statistics of ``gains [T, B, 2]``, the deterministic policy's own ``d a_p[d] / d f[d]``
+    (per N, d = x, y) at the observations it acted on, over the live steps ``live [T, B]``:
+    ``force_gain`` (the mean), ``force_gain_q`` (its 10th, 50th and 90th percentiles, flattened
+    x then y) and ``force_yield`` (the share of steps where it is below -0.01 /N, the twist
+    giving way to the push)."""
+    gains, live = np.asarray(gains, np.float64), np.asarray(live, bool)
+    if gains.shape != live.shape + (2,):
+        raise ValueError(f"gains must be [T, B, 2] beside live [T, B], got {gains.shape} and {live.shape}")
+    g = gains[live]
+    if not len(g):
+        nan = float("nan")
+        return {"force_gain": [nan, nan], "force_gain_q": [nan] * 6, "force_yield": [nan, nan]}
+    return {"force_gain": [float(v) for v in g.mean(0)],
+            "force_gain_q": [float(v) for d in range(2) for v in np.percentile(g[:, d], [10, 50, 90])],
+            "force_yield": [float(v) for v in (g < -0.01).mean(0)]}
+
+
 def dimension_names(space_name: str) -> list[str]:
     """Names of the action's dimensions, in order (``a_p`` block, then ``K_p^p``, ``K_p^f``, ``S``)."""
     space = action_spaces.get_action_space(space_name)
@@ -71,7 +97,9 @@ def dimension_names(space_name: str) -> list[str]:
 
 def run(run_dir: pathlib.Path, epochs: list[int], starts: int, log=print) -> list[dict]:
     """Roll each seed's policy of each of ``epochs`` out on ``starts`` held-out episodes and
-    return one ``{"epoch", "seed", "seated", "force_stops", **action_stats}`` per policy."""
+    return one ``{"epoch", "seed", "seated", "force_stops", **action_stats, **force_response}``
+    per policy."""
+    from hybrid_assembly.envs import insertion as env_lib
     from hybrid_assembly.learning import checkpoints, runs, train
     from hybrid_assembly.sim import rollout
 
@@ -83,13 +111,21 @@ def run(run_dir: pathlib.Path, epochs: list[int], starts: int, log=print) -> lis
     keys = train.eval_keys(cfg.seed, starts)
     v_reset, v_step = jax.vmap(genv.reset), jax.vmap(genv.step)
     n_act = genv.action_size
+    f_max = jnp.asarray(cfg.env.reward.f_max[:2])
+    w0 = env_lib.OBS_BLOCKS["wrench"].start
 
     def go(keys, policy):  # the policy is an argument: one compiled program for every policy
         def step(s, i):
             return v_step(s, policy.act(s.obs))
 
         def record(s, done, i):
-            return {"action": s.obs[..., -n_act:], "done": done}  # the observation ends with the last action
+            # The observation ends with the last action; its wrench block is the force read
+            # during that step over the reward's f_max.
+            # d a_p[d] / d f[d] at the observation the next action is chosen from (the last
+            # step's is never applied; the live mask below drops it).
+            jac = jax.vmap(jax.jacfwd(policy.act))(s.obs)[:, :2, w0:w0 + 2]  # [B, a_p x y, f x y]
+            gain = jnp.diagonal(jac, axis1=1, axis2=2) / f_max
+            return {"action": s.obs[..., -n_act:], "gain": gain, "done": done}
 
         stats, trace = rollout.rollout(step, v_reset(keys), cfg.env.episode_length, record=record)
         return stats.success, stats.force_violation, trace
@@ -109,7 +145,9 @@ def run(run_dir: pathlib.Path, epochs: list[int], starts: int, log=print) -> lis
             # one that step applied.
             live = ~np.concatenate([np.zeros((1,) + done.shape[1:], bool), done[:-1]], axis=0)
             res = {"epoch": int(epoch), "seed": cfg.seed + i, "seated": float(np.mean(success)),
-                   "force_stops": float(np.mean(trips)), **action_stats(np.asarray(trace["action"]), live)}
+                   "force_stops": float(np.mean(trips)), **action_stats(np.asarray(trace["action"]), live),
+                   # the gain recorded after step t is the one step t + 1 acts with
+                   **force_response(np.asarray(trace["gain"])[:-1], live[1:])}
             results.append(res)
             log(format_block(res, dimension_names(cfg.env.action_space)) + f"   [{time.perf_counter() - t0:.0f} s]")
     return results
@@ -123,6 +161,11 @@ def format_block(res: dict, names: list[str]) -> str:
     for key in ("mean", "sat", "lag1", "flip"):
         rows.append(f"{key:>6}" + "".join(f"{v:>+{width}.2f}" if key in ("mean", "lag1") else f"{v:>{width}.2f}"
                                           for v in res[key]))
+    if "force_gain" in res:
+        q = res["force_gain_q"]
+        rows.append("  d a_p / d f across: " + ", ".join(
+            f"{n} {res['force_gain'][d]:+.3f}/N (p10/50/90 {q[3 * d]:+.3f} {q[3 * d + 1]:+.3f} {q[3 * d + 2]:+.3f}), "
+            f"yields on {res['force_yield'][d]:.0%}" for d, n in enumerate(("x", "y"))))
     return "\n".join([head, *rows])
 
 

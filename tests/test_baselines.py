@@ -2,6 +2,8 @@
 synthetic observations: no env is compiled here (the rollouts themselves run in
 ``hybrid-assembly experiment baselines``; the CLI's refusals are in test_cli.py)."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -81,3 +83,22 @@ def test_the_target_probe_follows_a_sub_goal_at_its_speed_and_never_past_the_goa
     # Clipped to the box between the pose and the goal: a sub-goal on the way stays as it is.
     on_way = jnp.asarray([-0.010, 0.0, 0.020, 0.0, 0.02, 0.0])
     np.testing.assert_allclose(tp.follow(target, on_way, p, jnp.inf, True), on_way, atol=1e-9)
+
+
+def test_the_envs_base_rule_is_the_force_twist_on_the_policys_action():
+    """``env.force_yield`` (a residual policy's base rule, applied where actions become gains in
+    training and deployment) is the baselines' always-acting force twist, action for action."""
+    env_cfg = envs.default_config("hdmi", "robust")
+    a0 = bl.constant_action(action_spaces.get_action_space("P-14"), *bl.PER_AXIS_ACTIONS[bl.PER_AXIS_TWIST_ON])
+    obs = _obs(env_cfg, [3.0, 20.0, 3.0], [[5.0, -2.0], [0.0, 0.0], [200.0, 0.0]])
+    a = jnp.broadcast_to(a0, (3, 14))
+    assert env_lib.applied_action(env_cfg, a, obs) is a  # off by default: the policy's action as it is
+    on = dataclasses.replace(env_cfg, force_yield=(0.2, 0.2))
+    np.testing.assert_allclose(np.asarray(env_lib.applied_action(on, a, obs)),
+                               np.asarray(bl.ForceTwist(gain=0.2).act(a0, obs, env_cfg)), atol=1e-6)
+    per_axis = np.asarray(env_lib.applied_action(dataclasses.replace(env_cfg, force_yield=(0.1, 0.0)), a, obs))
+    np.testing.assert_allclose(per_axis[0, :2], [-0.5, 0.0], atol=1e-6)  # x only; y untouched
+    with pytest.raises(ValueError, match="force_yield takes 2 finite gains"):
+        dataclasses.replace(env_cfg, force_yield=(-0.1, 0.0))
+    with pytest.raises(ValueError, match="force_yield takes 2 finite gains"):
+        dataclasses.replace(env_cfg, force_yield=(0.1,))

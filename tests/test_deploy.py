@@ -529,3 +529,22 @@ def test_deploy_set_changes_the_world_not_the_policy(tiny_bundle):
     assert deploy.Deployer(w).env.config.scene.clearance == 0.0008
     with pytest.raises(ValueError, match="unknown config field"):
         b.with_world({"scene.clearence": 0.0008})
+
+
+def test_a_bundles_base_rule_reaches_the_controller_as_in_training(tiny_bundle):
+    """``env.force_yield`` on: the wrapper maps the policy's action and the observation it was
+    chosen on to gains through the env's own ``applied_action``, as training's step does."""
+    from hybrid_assembly.robot import action_spaces
+
+    b = tiny_bundle[1].with_world({"force_yield": [0.2, 0.1]})
+    cfg = b.world_config
+    prog = deploy._programs(b)
+    obs = np.zeros(b.policy.obs_size, np.float32)
+    w = insertion.OBS_BLOCKS["wrench"].start
+    obs[w:w + 2] = np.array([2.0, -3.0]) / np.asarray(cfg.reward.f_max[:2])  # 2 N along x, -3 N along y
+    action = np.zeros(14, np.float32)
+    gains = prog.gains_of(action, obs)
+    np.testing.assert_allclose(np.asarray(gains.a_p[:2]), [-0.4 * 0.01, 0.3 * 0.01], rtol=1e-5)  # a_p x pose_scale
+    plain = action_spaces.action_to_gains(prog.env.action_space, cfg.gains, action)
+    np.testing.assert_allclose(np.asarray(gains.a_p[2:]), np.asarray(plain.a_p[2:]))
+    np.testing.assert_allclose(np.asarray(gains.kp_force), np.asarray(plain.kp_force))

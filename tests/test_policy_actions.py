@@ -33,3 +33,20 @@ def test_dimension_names_follow_the_action_space():
     assert pa.dimension_names("P-9") == ["ap_x", "ap_y", "ap_z", "ap_roll", "ap_pitch", "ap_yaw", "kp_pos", "kp_force", "sel"]
     names = pa.dimension_names("P-14")
     assert len(names) == 14 and names[-6:] == [f"sel_{i}" for i in range(6)]
+
+
+def test_force_response_reports_the_policys_gain_on_the_force():
+    T, B = 20, 3
+    gains = np.zeros((T, B, 2))
+    gains[..., 0] = -0.2                                 # x yields 0.2 per N everywhere
+    gains[: T // 2, :, 1] = 0.05                         # y pushes along for half the steps ...
+    live = np.ones((T, B), bool)
+    live[T // 2:, 0] = False                             # ... and one episode ended halfway
+    gains[T // 2:, 0, 1] = -5.0                          # what follows its end is not counted
+    r = pa.force_response(gains, live)
+    assert r["force_gain"][0] == pytest.approx(-0.2) and r["force_yield"][0] == 1.0
+    n_live = live.sum()
+    assert r["force_gain"][1] == pytest.approx(0.05 * (T // 2) * B / n_live)
+    assert r["force_yield"][1] == 0.0 and r["force_gain_q"][:3] == pytest.approx([-0.2] * 3)
+    with pytest.raises(ValueError, match="gains must be"):
+        pa.force_response(gains[..., :1], live)

@@ -174,13 +174,13 @@ def _programs(b: bundle_lib.Bundle) -> _Programs:
         obs = env.observe(target, meas.p, wrench, meas.p_dot, step, last_action)
         return obs, target, meas
 
-    def gains_of(action):
-        return action_spaces.action_to_gains(space, cfg.gains, action)
+    def gains_of(action, obs):  # the bundle's base rule (env.force_yield) reads the observation
+        return action_spaces.action_to_gains(space, cfg.gains, env_lib.applied_action(cfg, action, obs))
 
     def policy_step(kin, raw, calib, target, last_action, step, wrench):
         obs, target, meas = observe_step(kin, raw, calib, target, last_action, step, wrench)
         action = b.act(obs)  # tanh: already in [-1, 1]
-        return obs, action, gains_of(action), target, meas
+        return obs, action, gains_of(action, obs), target, meas
 
     def tick(kin, raw, tick_state, gains, target, calib):
         return env.control_tick(kin, raw, tick_state, gains, target, calib)
@@ -351,7 +351,7 @@ class _Episode:
                 self.guarded[k] += bool(code & bit)
             if actor is not None or code:  # what the controller gets is the guarded action's gains
                 action = jnp.asarray(safe, jnp.float32)
-                gains = dep._gains_of(action)
+                gains = dep._gains_of(action, obs)
             w_sum = np.zeros(6)
             for _ in range(cfg.n_substeps):
                 q_prev = np.asarray(tick.q_target, float)
