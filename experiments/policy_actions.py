@@ -15,7 +15,8 @@ action space) it reports:
   (bang-bang between the edges).
 
 and, across the insertion axis (x and y), how the twist ``a_p`` answers the force it reads:
-the policy's own derivative ``d a_p[x] / d f[x]`` and ``d a_p[y] / d f[y]`` (per N of the
+the derivative ``d a_p[x] / d f[x]`` and ``d a_p[y] / d f[y]`` of the action the controller
+gets (the policy's, plus ``env.force_yield``'s rule where a run has it on; per N of the
 step-mean F/T force in its observation) at every observation it acted on, as ``force_gain``
 (mean), ``force_gain_q`` (10/50/90th percentiles) and ``force_yield`` (the share of steps below
 -0.01 /N). A force-following rule such as ``experiment baselines --force-twist 0.2`` has -0.2 /N
@@ -69,7 +70,7 @@ def action_stats(actions: np.ndarray, live: np.ndarray) -> dict[str, list[float]
 
 
 def force_response(gains: np.ndarray, live: np.ndarray) -> dict[str, list[float]]:
-    """Statistics of ``gains [T, B, 2]``, the deterministic policy's own ``d a_p[d] / d f[d]``
+    """Statistics of ``gains [T, B, 2]``, the applied action's ``d a_p[d] / d f[d]``
     (per N, d = x, y) at the observations it acted on, over the live steps ``live [T, B]``:
     ``force_gain`` (the mean), ``force_gain_q`` (its 10th, 50th and 90th percentiles, flattened
     x then y) and ``force_yield`` (the share of steps where it is below -0.01 /N, the twist
@@ -123,7 +124,9 @@ def run(run_dir: pathlib.Path, epochs: list[int], starts: int, log=print) -> lis
             # during that step over the reward's f_max.
             # d a_p[d] / d f[d] at the observation the next action is chosen from (the last
             # step's is never applied; the live mask below drops it).
-            jac = jax.vmap(jax.jacfwd(policy.act))(s.obs)[:, :2, w0:w0 + 2]  # [B, a_p x y, f x y]
+            # The action the controller gets: with env.force_yield on, the rule's -g f is added.
+            applied = lambda o: env_lib.applied_action(cfg.env, policy.act(o), o)  # noqa: E731
+            jac = jax.vmap(jax.jacfwd(applied))(s.obs)[:, :2, w0:w0 + 2]  # [B, a_p x y, f x y]
             gain = jnp.diagonal(jac, axis1=1, axis2=2) / f_max
             return {"action": s.obs[..., -n_act:], "gain": gain, "done": done}
 
