@@ -321,7 +321,6 @@ FAULT_METRIC_KEYS = ("sensor_code", "sensor_stop")
 (:data:`hybrid_assembly.robot.sensor_faults.CODES`) and whether the checks stopped the arm."""
 
 
-
 def applied_action(cfg: InsertionConfig, action: jax.Array, obs: jax.Array) -> jax.Array:
     """The action the controller maps to gains for the policy's ``action`` chosen on ``obs``
     (both ``[..., n]``): ``action`` itself unless :attr:`InsertionConfig.force_yield` is on,
@@ -332,6 +331,7 @@ def applied_action(cfg: InsertionConfig, action: jax.Array, obs: jax.Array) -> j
     f_xy = obs[..., OBS_BLOCKS["wrench"]][..., :2] * jnp.asarray(cfg.reward.f_max[:2])
     a_xy = jnp.clip(action[..., :2] - jnp.asarray(cfg.force_yield, action.dtype) * f_xy, -1.0, 1.0)
     return jnp.concatenate([a_xy, action[..., 2:]], axis=-1)
+
 
 class InsertionEnv(brax_base.Env):
     """UR3e part insertion on MJX with the parallel position/force controller (Brax ``Env``), on

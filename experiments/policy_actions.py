@@ -120,11 +120,9 @@ def run(run_dir: pathlib.Path, epochs: list[int], starts: int, log=print) -> lis
             return v_step(s, policy.act(s.obs))
 
         def record(s, done, i):
-            # The observation ends with the last action; its wrench block is the force read
-            # during that step over the reward's f_max.
-            # d a_p[d] / d f[d] at the observation the next action is chosen from (the last
-            # step's is never applied; the live mask below drops it).
-            # The action the controller gets: with env.force_yield on, the rule's -g f is added.
+            # The observation ends with the last action. The gain: d a_p[d] / d f[d] of the action
+            # the controller gets (env.force_yield's rule included) at the observation the next
+            # action is chosen on, per N (the obs holds f / f_max).
             applied = lambda o: env_lib.applied_action(cfg.env, policy.act(o), o)  # noqa: E731
             jac = jax.vmap(jax.jacfwd(applied))(s.obs)[:, :2, w0:w0 + 2]  # [B, a_p x y, f x y]
             gain = jnp.diagonal(jac, axis1=1, axis2=2) / f_max
