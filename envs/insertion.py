@@ -328,8 +328,15 @@ def applied_action(cfg: InsertionConfig, action: jax.Array, obs: jax.Array) -> j
     clipped to ``[-1, 1]``. Training's step and the deployment wrapper both call it."""
     if not any(float(g) for g in cfg.force_yield):
         return action
+    return yield_to_force(cfg, action, obs, jnp.asarray(cfg.force_yield, action.dtype))
+
+
+def yield_to_force(cfg: InsertionConfig, action: jax.Array, obs: jax.Array, gain) -> jax.Array:
+    """``action`` with ``a_p[x, y] - gain * f[x, y]`` clipped to ``[-1, 1]``, ``f`` the step-mean
+    force across in ``obs`` [N] (``gain``: one value or one per axis, traceable). The one
+    force-following twist: :func:`applied_action`'s rule and the baselines' ``ForceTwist``."""
     f_xy = obs[..., OBS_BLOCKS["wrench"]][..., :2] * jnp.asarray(cfg.reward.f_max[:2])
-    a_xy = jnp.clip(action[..., :2] - jnp.asarray(cfg.force_yield, action.dtype) * f_xy, -1.0, 1.0)
+    a_xy = jnp.clip(action[..., :2] - gain * f_xy, -1.0, 1.0)
     return jnp.concatenate([a_xy, action[..., 2:]], axis=-1)
 
 

@@ -117,12 +117,9 @@ def force_twist(a0: jax.Array, obs: jax.Array, gain, below, env_cfg) -> jax.Arra
     """:meth:`ForceTwist.act` with ``gain`` and ``below`` as (traceable) numbers: a row of
     baselines with gain 0 is the constant action itself, so rows with and without the rule share
     one compiled program (``below = inf``: always)."""
-    blk = env_lib.OBS_BLOCKS
-    f_xy = obs[:, blk["wrench"]][:, :2] * jnp.asarray(env_cfg.reward.f_max[:2])
-    rel_z = obs[:, blk["goal_pose"]][:, 2] * env_cfg.reward.p_max[2]
+    rel_z = obs[:, env_lib.OBS_BLOCKS["goal_pose"]][:, 2] * env_cfg.reward.p_max[2]
     a0 = jnp.broadcast_to(a0, (obs.shape[0], a0.shape[-1]))
-    twisted = a0.at[:, :2].set(jnp.clip(a0[:, :2] - gain * f_xy, -1.0, 1.0))
-    return jnp.where((rel_z < below)[:, None], twisted, a0)
+    return jnp.where((rel_z < below)[:, None], env_lib.yield_to_force(env_cfg, a0, obs, gain), a0)
 
 
 def constant_action(space: action_spaces.ActionSpace, s: float, pd: float, pi: float) -> jnp.ndarray:
