@@ -342,3 +342,33 @@ def test_actor_init_action_starts_the_deterministic_action_at_that_constant():
         sac.init(jax.random.PRNGKey(0), OBS, ACT, dataclasses.replace(cfg, actor_init_action=(0.0, 0.0, 0.0)))
     with pytest.raises(ValueError, match=r"must lie in \[-1, 1\]"):
         dataclasses.replace(TINY, actor_init_action=(1.5, 0.0))
+
+
+def test_actor_lr_schedule_scales_the_actors_step_alone():
+    """``actor_lr_final`` < 1: the actor's Adam step is scaled by a rate held at 1 until
+    ``actor_lr_decay_start``, falling linearly to that fraction at ``actor_lr_decay_steps``,
+    then held; the critics and the temperature step exactly as at a constant rate."""
+    cfg = dataclasses.replace(TINY, actor_lr_final=0.25, actor_lr_decay_steps=4)
+    assert [float(sac.actor_lr_scale(cfg, s)) for s in (0, 2, 4, 9)] == [1.0, 0.625, 0.25, 0.25]
+    late = dataclasses.replace(cfg, actor_lr_decay_start=2, actor_lr_decay_steps=6)
+    assert [float(sac.actor_lr_scale(late, s)) for s in (0, 2, 4, 6, 9)] == [1.0, 1.0, 0.625, 0.25, 0.25]
+    assert float(sac.actor_lr_scale(TINY, 10**6)) == 1.0
+    state = sac.init(jax.random.PRNGKey(0), OBS, ACT, cfg)
+    plain = sac.init(jax.random.PRNGKey(0), OBS, ACT, TINY)
+    for i, step in enumerate((0, 2, 6)):
+        s, p = state.replace(step=jnp.asarray(step, jnp.int32)), plain.replace(step=jnp.asarray(step, jnp.int32))
+        batch, key = _batch(jax.random.PRNGKey(30 + i)), jax.random.PRNGKey(40 + i)
+        (new, _), (ref, _) = sac.update(s, batch, key), sac.update(p, batch, key)
+        scale = float(sac.actor_lr_scale(cfg, step))
+        for a, b, start in zip(jax.tree.leaves(new.actor_params), jax.tree.leaves(ref.actor_params),
+                               jax.tree.leaves(state.actor_params)):
+            np.testing.assert_allclose(a - start, scale * (b - start), rtol=1e-4, atol=1e-7)
+        for a, b in zip(jax.tree.leaves(new.critic_params), jax.tree.leaves(ref.critic_params)):
+            np.testing.assert_array_equal(a, b)
+        assert float(new.log_alpha) == float(ref.log_alpha)
+    with pytest.raises(ValueError, match="needs 0 <= actor_lr_decay_start < actor_lr_decay_steps"):
+        dataclasses.replace(TINY, actor_lr_final=0.5)
+    with pytest.raises(ValueError, match="needs 0 <= actor_lr_decay_start < actor_lr_decay_steps"):
+        dataclasses.replace(TINY, actor_lr_final=0.5, actor_lr_decay_start=10, actor_lr_decay_steps=10)
+    with pytest.raises(ValueError, match=r"fraction of actor_lr in \[0, 1\]"):
+        dataclasses.replace(TINY, actor_lr_final=1.5, actor_lr_decay_steps=10)

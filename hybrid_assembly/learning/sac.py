@@ -125,12 +125,32 @@ class SACConfig:
     (the PRNG stream is then exactly SAC's)."""
     actor_smoothness_std: float = 0.1
     """``sigma`` of :attr:`actor_smoothness`, in units of the observation normaliser's std."""
+    actor_lr_final: float = 1.0
+    """The actor's learning rate after :attr:`actor_lr_decay_steps` gradient steps, as a
+    fraction of :attr:`actor_lr`: held at 1 until :attr:`actor_lr_decay_start`, then falling
+    linearly to this fraction, then held (a learning-rate schedule, as PPO's and SB3's linear
+    one). Below 1 the late policy moves less from one update to the next, so the final policy,
+    the one a run ships, is less a draw from where the actor happens to be on its last update.
+    1: a constant rate (the SAC paper's). The critics and the temperature keep their rates."""
+    actor_lr_decay_start: int = 0
+    """Gradient step at which the actor's rate starts to fall (0: from the first)."""
+    actor_lr_decay_steps: int = 0
+    """Gradient step at which the actor's rate reaches :attr:`actor_lr_final` (e.g. the run's
+    last: the ``paper`` preset takes about 50,000 per seed, ``(total_steps - learning_starts) /
+    num_envs * updates_per_step``). Needed, above :attr:`actor_lr_decay_start`, when
+    ``actor_lr_final < 1``."""
 
     def __post_init__(self):
         if self.actor_init_action is not None and not all(-1.0 <= a <= 1.0 for a in self.actor_init_action):
             raise ValueError(f"actor_init_action must lie in [-1, 1] (an action), got {self.actor_init_action}")
         if self.actor_smoothness < 0 or self.actor_smoothness_std <= 0:
             raise ValueError("actor_smoothness must be >= 0 and actor_smoothness_std > 0")
+        if not 0.0 <= self.actor_lr_final <= 1.0:
+            raise ValueError(f"actor_lr_final is a fraction of actor_lr in [0, 1], got {self.actor_lr_final}")
+        if self.actor_lr_final < 1.0 and not 0 <= self.actor_lr_decay_start < self.actor_lr_decay_steps:
+            raise ValueError(f"actor_lr_final={self.actor_lr_final} needs 0 <= actor_lr_decay_start < "
+                             f"actor_lr_decay_steps (the gradient steps it falls between), got "
+                             f"{self.actor_lr_decay_start} and {self.actor_lr_decay_steps}")
 
     def entropy_target(self, action_size: int) -> float:
         """The effective target entropy (``-action_size`` unless set)."""
@@ -415,6 +435,18 @@ def with_actor(state: SACState, actor_params: Any) -> SACState:
     return state.replace(actor_params=params, actor_opt_state=_optimizers(state.config)[0].init(params))
 
 
+def actor_lr_scale(config: SACConfig, step: jax.Array) -> jax.Array:
+    """The actor's learning rate at gradient step ``step`` as a fraction of ``actor_lr``: 1
+    until :attr:`SACConfig.actor_lr_decay_start`, linear from there to
+    :attr:`SACConfig.actor_lr_final` at :attr:`SACConfig.actor_lr_decay_steps`, then held
+    (Adam's step is scaled, its moments are not, so this is the rate itself)."""
+    if config.actor_lr_final >= 1.0:
+        return jnp.ones((), jnp.float32)
+    start, span = config.actor_lr_decay_start, config.actor_lr_decay_steps - config.actor_lr_decay_start
+    frac = jnp.clip((jnp.asarray(step, jnp.float32) - start) / span, 0.0, 1.0)
+    return 1.0 - (1.0 - config.actor_lr_final) * frac
+
+
 def polyak(online: Any, target: Any, tau: float) -> Any:
     """Polyak averaging ``target <- tau * online + (1 - tau) * target`` (paper Alg. 1)."""
     return jax.tree_util.tree_map(lambda o, t: tau * o + (1.0 - tau) * t, online, target)
@@ -459,6 +491,8 @@ def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState
         state.actor_params, critic_params, state.log_alpha, state.anchor_params, batch, k_actor
     )
     a_updates, actor_opt_state = actor_opt.update(a_grads, state.actor_opt_state, state.actor_params)
+    if config.actor_lr_final < 1.0:
+        a_updates = jax.tree.map(lambda u: u * actor_lr_scale(config, state.step), a_updates)
     actor_params = optax.apply_updates(state.actor_params, a_updates)
     if config.actor_delay > 0:
         # The critics learn alone for the first ``actor_delay`` steps (actor, temperature and
