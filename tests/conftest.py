@@ -1,8 +1,16 @@
 """Shared fixtures: everything on the CPU, each env compiled once per session."""
 
+import json
 import os
 import tempfile
 
+# pytest-xdist's workers inherit the environment this file has already changed: the first
+# process (the controller, or the only one with -n 0) keeps the user's for all of them.
+if "HYBRID_ASSEMBLY_TEST_USER_ENV" not in os.environ:
+    os.environ["HYBRID_ASSEMBLY_TEST_USER_ENV"] = json.dumps(dict(os.environ))
+USER_ENV: dict[str, str] = json.loads(os.environ["HYBRID_ASSEMBLY_TEST_USER_ENV"])
+"""The environment before this file changes it (the session's cache, the compile-fast flags):
+what a test that runs and times a command as a user would (tests/test_slow.py) passes it."""
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # One XLA compilation cache for the session (subprocesses inherit it through the environment):
 # many tests build the same env and trainer programs with their own jit objects, and a cache hit
@@ -12,6 +20,13 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="hybrid-assembly-xla-cache-")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
+# The suite compiles far more than it runs (most tests trace an MJX program, run it for a few
+# steps and move on), so LLVM optimises less: about 40 % less compile time for the tiny training
+# run's two programs on 2 cores. Results agree with the default to the tests' tolerances; set
+# XLA_FLAGS with an --xla_backend_optimization_level yourself to test at another level.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
+                               " --xla_llvm_disable_expensive_passes=true").strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

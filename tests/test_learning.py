@@ -11,7 +11,8 @@ force loop that now chases the sensor's offset): they seat about 6 % of the 32 h
 and cells. SAC, starting exactly at the base gains (``sac.actor_init_scale = 0``), must find
 stiffer, position-led gains from reward alone. Measured on the CPU (jax 0.10.2, git 2031be5+):
 0.06 at epoch 0, 1.00 at 1,280 env steps, 0.41 at 2,560, 0.94 at 3,840 (the final policy);
-about 205 s, most of it compiling the two programs.
+about 205 s, most of it compiling the two programs. It evaluates only the base gains and the
+final policy (the evaluation draws no key from training, so the run is the same).
 """
 
 from hybrid_assembly.learning import runs, train
@@ -37,7 +38,7 @@ VARIANT = {
     "sac.actor_init_scale": 0.0,
     "replay_capacity": 8_000,
     "eval_envs": 32,
-    "eval_every": 2,
+    "eval_every": 6,  # the base gains (epoch 0) and the final policy: the two the test reads
     "checkpoint_every": 8,
 }
 

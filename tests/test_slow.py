@@ -21,13 +21,16 @@ import time
 
 import pytest
 
+from conftest import USER_ENV
+
 from hybrid_assembly import cli, paths
 
 
 @pytest.mark.slow
 def test_main_job_learns_within_ten_minutes_and_its_bundle_inserts(tmp_path, capsys):
     run = tmp_path / "train"
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "HYBRID_ASSEMBLY_CACHE_DIR": str(tmp_path / "xla")}
+    # The user's environment, without the suite's compile-fast XLA flags (conftest.USER_ENV).
+    env = {**USER_ENV, "JAX_PLATFORMS": "cpu", "HYBRID_ASSEMBLY_CACHE_DIR": str(tmp_path / "xla")}
     t = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "hybrid_assembly.cli", "train", "--out", str(run)], env=env,
                        capture_output=True, text=True, timeout=1200)
